@@ -1,0 +1,26 @@
+"""mtm-jax: exact, batched Motion Trajectory Morphing in JAX.
+
+Public API (flat, as in optax / optimistix)::
+
+    import mtm_jax
+    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)   # (B, T, D)
+    res.x, res.cost, res.converged
+"""
+
+from mtm_jax.cost import dissimilarity, second_difference
+from mtm_jax.morph import MorphResult, morph, morph_batch
+from mtm_jax.solvers import LBFGSB, Exact, ScipyLBFGSB
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Exact",
+    "LBFGSB",
+    "MorphResult",
+    "ScipyLBFGSB",
+    "__version__",
+    "dissimilarity",
+    "morph",
+    "morph_batch",
+    "second_difference",
+]

@@ -1,0 +1,55 @@
+"""Input checks for the public entry points: once, on the host, with errors that name the
+argument, the offending index or shape, and what was expected."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_float64(name: str, value) -> np.ndarray:
+    """``value`` as a float64 numpy array; integers and float32 are converted (documented)."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+        raise TypeError(f"{name}: cannot be read as an array ({exc})") from exc
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating)
+        or np.issubdtype(arr.dtype, np.integer)
+        or np.issubdtype(arr.dtype, np.bool_)
+    ):
+        raise TypeError(f"{name}: expected a real numeric array, got dtype {arr.dtype}")
+    return np.asarray(arr, dtype=np.float64)
+
+
+def first_index(mask: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def require_finite(name: str, arr: np.ndarray) -> None:
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = first_index(bad)
+        raise ValueError(
+            f"{name}: must be finite; {name}[{', '.join(map(str, idx))}] = {arr[idx]} "
+            f"({int(bad.sum())} non-finite entries in shape {arr.shape})"
+        )
+
+
+def broadcast_bound(name: str, value, shape: tuple[int, int, int]) -> np.ndarray:
+    """A bound broadcast (as a read-only view) to ``shape = (B, T, D)``; NaN is an error."""
+    arr = as_float64(name, value)
+    try:
+        out = np.broadcast_to(arr, shape)
+    except ValueError:
+        raise ValueError(
+            f"{name}: shape {arr.shape} does not broadcast to (B, T, D) = {shape}; "
+            "give a scalar, (D,), (T, D) or (B, T, D)"
+        ) from None
+    if np.isnan(arr).any():
+        idx = first_index(np.isnan(out))
+        raise ValueError(f"{name}: NaN at (query, sample, dim) = {idx}; use +-inf for no bound")
+    return out
+
+
+def index_str(idx: tuple[int, ...]) -> str:
+    return "(query, sample, dim) = (" + ", ".join(map(str, idx)) + ")"
