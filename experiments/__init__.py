@@ -1,0 +1,1 @@
+"""The paper's figures and comparisons, each driven by a YAML config in ``configs/``."""

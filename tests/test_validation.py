@@ -1,0 +1,72 @@
+"""Bad input to the entry points raises errors that name the argument and the index/shape."""
+
+import numpy as np
+import pytest
+
+import mtm_jax
+
+T, D = 20, 2
+
+
+def good():
+    demo = np.zeros((T, D))
+    return demo, np.zeros((3, D)), np.ones((3, D))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"demos": np.zeros((2, D))}, r"T >= 3"),
+        ({"demos": np.zeros(T)}, r"demos: expected \(B, T, D\)"),
+        ({"demos": np.zeros((4, T, D))}, r"demos: 4 demos for B = 3"),
+        ({"starts": np.zeros((3, 3))}, r"starts: expected \(B, D\) with D = 2"),
+        ({"goals": np.zeros((2, D))}, r"goals: expected B = 3"),
+        ({"starts": np.zeros((0, D)), "goals": np.zeros((0, D))}, r"B >= 1"),
+        ({"lower": np.zeros((T + 1, D))}, r"lower: shape \(21, 2\) does not broadcast"),
+        ({"upper": np.full(D, np.nan)}, r"upper: NaN"),
+        ({"lower": np.inf}, r"lower: \+inf"),
+        ({"upper": -np.inf}, r"upper: -inf"),
+        ({"lower": 2.0, "upper": 1.0}, r"lower > upper at \(query, sample, dim\) = \(0, 0, 0\)"),
+        ({"lower": 0.5}, r"starts\[0, 0\] = 0.0 is outside its own bound lower\[0, 0, 0\]"),
+        ({"upper": 0.5}, r"goals\[0, 0\] = 1.0 is outside its own bound upper\[0, 19, 0\]"),
+        ({"starts": np.array([[0.0, 0.0], [np.nan, 0.0], [0.0, 0.0]])}, r"starts\[1, 0\] = nan"),
+        ({"demos": np.full((T, D), np.inf)}, r"demos: must be finite"),
+        ({"demos": np.array([["a"] * D] * T)}, r"demos: expected a real numeric array"),
+        ({"solver": "newton"}, r"solver: unknown name 'newton'"),
+    ],
+)
+def test_errors_name_argument(kwargs, match):
+    demo, starts, goals = good()
+    args = {"demos": demo, "starts": starts, "goals": goals}
+    args.update(kwargs)
+    solver = args.pop("solver", "exact")
+    with pytest.raises((ValueError, TypeError), match=match):
+        mtm_jax.morph_batch(args.pop("demos"), args.pop("starts"), args.pop("goals"),
+                            solver=solver, **args)
+
+
+def test_lower_greater_than_upper_names_interior_index():
+    demo, starts, goals = good()
+    lower = np.full((T, D), -1.0)
+    upper = np.full((T, D), 2.0)
+    lower[7, 1] = 3.0
+    with pytest.raises(ValueError, match=r"\(0, 7, 1\): 3.0 > 2.0"):
+        mtm_jax.morph_batch(demo, starts, goals, lower, upper)
+
+
+def test_morph_single_query_shapes():
+    with pytest.raises(ValueError, match=r"start: expected \(2,\)"):
+        mtm_jax.morph(np.zeros((T, D)), np.zeros(3), np.zeros(2))
+    with pytest.raises(ValueError, match=r"demo: expected \(T, D\)"):
+        mtm_jax.morph(np.zeros((1, T, D)), np.zeros(2), np.zeros(2))
+
+
+def test_integer_and_float32_inputs_become_float64():
+    demo = np.arange(T * D, dtype=np.int32).reshape(T, D)
+    res = mtm_jax.morph_batch(demo, np.zeros((1, D), np.float32), np.ones((1, D), np.int64))
+    assert res.x.dtype == np.float64 and res.cost.dtype == np.float64
+
+
+def test_dissimilarity_shape_errors():
+    with pytest.raises(ValueError, match="must share T and D"):
+        mtm_jax.dissimilarity(np.zeros((5, 2)), np.zeros((6, 2)))
