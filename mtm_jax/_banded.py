@@ -26,12 +26,12 @@ _UNROLL_QR = 1
 
 
 class PentaFactor(NamedTuple):
-    """Banded Cholesky factor: ``L[i, i] = d[i]``, ``L[i+1, i] = e[i]``, ``L[i+2, i] = f[i]``.
-
-    Each field is ``(T, N)``.
+    """Banded triangular factor: ``L[i, i] = 1 / inv_d[i]``, ``L[i+1, i] = e[i]``,
+    ``L[i+2, i] = f[i]``. Each field is ``(T, N)``; the reciprocal diagonal is stored because
+    multiplications are several times cheaper than divisions in the recurrences.
     """
 
-    d: Array
+    inv_d: Array
     e: Array
     f: Array
 
@@ -52,11 +52,11 @@ def penta_cholesky(m0: Array, m1: Array, m2: Array, b: Array) -> tuple[PentaFact
     def step(carry, m):
         l1, l2, q, z1, z2 = carry  # L[i, i-1], L[i, i-2], L[i+1, i-1], z[i-1], z[i-2]
         a0, a1, a2, bi = m
-        d = jnp.sqrt(a0 - l1 * l1 - l2 * l2)
-        e = (a1 - q * l1) / d
-        f = a2 / d
-        z = (bi - l1 * z1 - l2 * z2) / d
-        return (e, q, f, z, z1), (d, e, f, z)
+        inv_d = lax.rsqrt(a0 - l1 * l1 - l2 * l2)
+        e = (a1 - q * l1) * inv_d
+        f = a2 * inv_d
+        z = (bi - l1 * z1 - l2 * z2) * inv_d
+        return (e, q, f, z, z1), (inv_d, e, f, z)
 
     zero = jnp.zeros_like(m0[0])
     _, (d, e, f, z) = lax.scan(step, (zero,) * 5, (m0, m1, m2, b), unroll=_UNROLL_PENTA)
@@ -79,7 +79,7 @@ def _forward(factor: PentaFactor, b: Array) -> Array:
     def step(carry, row):
         z1, z2, e1, f1, f2 = carry  # z[i-1], z[i-2], e[i-1], f[i-1], f[i-2]
         di, ei, fi, bi = row
-        z = (bi - e1 * z1 - f2 * z2) / di
+        z = (bi - e1 * z1 - f2 * z2) * di
         return (z, z1, ei, fi, f1), z
 
     zero = jnp.zeros_like(b[0])
@@ -93,7 +93,7 @@ def _backward(factor: PentaFactor, z: Array, unroll: int) -> Array:
     def step(carry, row):
         x1, x2 = carry  # x[i+1], x[i+2]
         di, ei, fi, zi = row
-        x = (zi - ei * x1 - fi * x2) / di
+        x = (zi - ei * x1 - fi * x2) * di
         return (x, x1), x
 
     zero = jnp.zeros_like(z[0])
@@ -104,13 +104,14 @@ def _backward(factor: PentaFactor, z: Array, unroll: int) -> Array:
 def _givens(x: Array, y: Array) -> tuple[Array, Array, Array]:
     """Rotation ``(c, s)`` with ``c x + s y = r >= 0`` and ``-s x + c y = 0``.
 
-    ``sqrt(x^2 + y^2)`` rather than ``hypot``: XLA's careful ``hypot`` costs ~10x here, and
-    the entries are O(1) multiples of the problem scale, far from overflow.
+    One ``rsqrt`` instead of ``hypot`` and two divisions (XLA's careful ``hypot`` alone
+    costs ~10x here); the entries are O(1) multiples of the problem scale, far from
+    overflow or underflow of their squares.
     """
-    r = jnp.sqrt(x * x + y * y)
-    pos = r > 0
-    inv = 1.0 / jnp.where(pos, r, 1.0)
-    return jnp.where(pos, x * inv, 1.0), y * inv, r
+    rr = x * x + y * y
+    pos = rr > 0
+    inv = lax.rsqrt(jnp.where(pos, rr, 1.0))
+    return jnp.where(pos, x * inv, 1.0), y * inv, rr * inv
 
 
 def masked_second_difference_lstsq(free: Array, rhs: Array) -> Array:
@@ -165,7 +166,7 @@ def masked_second_difference_lstsq(free: Array, rhs: Array) -> Array:
         # Column k+2: the cost row and the unit row leftovers meet; one rotation.
         c, s, z2 = _givens(k2, u2)
         rz = c * kr + s * ru
-        return (w1, w2, rw, z2, rz), (q0, q1, q2, rq)
+        return (w1, w2, rw, z2, rz), (1.0 / q0, q1, q2, rq)
 
     zero = jnp.zeros_like(rhs[0])
     _, (r0, r1, r2, qb) = lax.scan(
