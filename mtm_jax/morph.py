@@ -122,32 +122,32 @@ def _assemble(base, delta, problem, lower, upper, out_converged, out_iterations)
     return x, kkt.reshape(b, d), out_converged.reshape(b, d), out_iterations.reshape(b, d)
 
 
-@partial(jax.jit, static_argnames=("solver",))
-def _morph_bounded(demos, starts, goals, lower, upper, solver):
+@jax.jit
+def _prepare(demos, starts, goals, lower, upper):
     b, d = starts.shape
     t = demos.shape[-2]
     demos = jnp.broadcast_to(demos, (b, t, d))
     lower = jnp.broadcast_to(lower, (b, t, d))
     upper = jnp.broadcast_to(upper, (b, t, d))
     problem, base = _offset_problem(demos, starts, goals, lower, upper)
-    out = solver.solve(problem)
-    x, kkt, conv, its = _assemble(base, out.delta, problem, lower, upper, out.converged,
-                                  out.iterations)
-    return _finish(demos, x, conv, kkt, its, lower, upper)
+    # The closed form (delta = 0) is the optimum (J = 0) wherever it is feasible.
+    trivial = jnp.all((problem.lower <= 0.0) & (problem.upper >= 0.0), axis=0)
+    return problem, base, trivial
+
+
+@partial(jax.jit, static_argnames=("solver",))
+def _solve_columns(problem: BoxQP, columns, solver):
+    sub = BoxQP(*(a[..., columns] for a in problem))
+    out = solver.solve(sub)
+    n = problem.scale.shape[0]
+    delta = jnp.zeros_like(problem.lower).at[:, columns].set(out.delta)
+    converged = jnp.ones(n, bool).at[columns].set(out.converged)
+    iterations = jnp.zeros(n, jnp.int32).at[columns].set(out.iterations)
+    return delta, converged, iterations
 
 
 @jax.jit
-def _prepare_host(demos, starts, goals, lower, upper):
-    b, d = starts.shape
-    t = demos.shape[-2]
-    demos = jnp.broadcast_to(demos, (b, t, d))
-    lower = jnp.broadcast_to(lower, (b, t, d))
-    upper = jnp.broadcast_to(upper, (b, t, d))
-    return _offset_problem(demos, starts, goals, lower, upper)
-
-
-@jax.jit
-def _finish_host(demos, starts, base, problem, lower, upper, delta, converged, iterations):
+def _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged, iterations):
     b, d = starts.shape
     t = demos.shape[-2]
     demos = jnp.broadcast_to(demos, (b, t, d))
@@ -155,6 +155,40 @@ def _finish_host(demos, starts, base, problem, lower, upper, delta, converged, i
     upper = jnp.broadcast_to(upper, (b, t, d))
     x, kkt, conv, its = _assemble(base, delta, problem, lower, upper, converged, iterations)
     return _finish(demos, x, conv, kkt, its, lower, upper)
+
+
+def _bucket(n_active: int, n: int) -> int:
+    """Padded size of the solved subset: one of n/8, n/4, n/2, n, so that a sweep with a
+    fixed chunk shape compiles the solver at most four times."""
+    for frac in (8, 4, 2):
+        if n_active <= n // frac:
+            return max(n // frac, 1)
+    return n
+
+
+def _solve_bounded(demos, starts, goals, lower, upper, solver) -> MorphResult:
+    problem, base, trivial = _prepare(demos, starts, goals, lower, upper)
+    # Only problems whose bounds are active need the solver: gather them (padded to a
+    # bucket size by repeating one of them) instead of running every lane.
+    active = np.flatnonzero(~np.asarray(trivial))
+    n = trivial.shape[0]
+    if active.size == 0:
+        delta = jnp.zeros_like(problem.lower)
+        converged, iterations = jnp.ones(n, bool), jnp.zeros(n, jnp.int32)
+    elif solver.jittable:
+        columns = np.full(_bucket(active.size, n), active[0])
+        columns[: active.size] = active
+        delta, converged, iterations = _solve_columns(problem, jnp.asarray(columns), solver)
+    else:
+        out = solver.solve(BoxQP(*(np.asarray(a)[..., active] for a in problem)))
+        delta = np.zeros(problem.lower.shape)
+        delta[:, active] = out.delta
+        converged = np.ones(n, bool)
+        converged[active] = out.converged
+        iterations = np.zeros(n, np.int32)
+        iterations[active] = out.iterations
+    return _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged,
+                           iterations)
 
 
 def _check_inputs(demos, starts, goals, lower, upper):
@@ -252,12 +286,7 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact")
         demos, starts, goals, lo, hi = _check_inputs(demos, starts, goals, lower, upper)
         if lo is None:
             return _morph_unbounded(demos, starts, goals)
-        if solver.jittable:
-            return _morph_bounded(demos, starts, goals, lo, hi, solver)
-        problem, base = _prepare_host(demos, starts, goals, lo, hi)
-        out = solver.solve(problem)
-        return _finish_host(demos, starts, base, problem, lo, hi, out.delta, out.converged,
-                            out.iterations)
+        return _solve_bounded(demos, starts, goals, lo, hi, solver)
 
 
 def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> MorphResult:
