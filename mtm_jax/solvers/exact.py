@@ -47,17 +47,18 @@ class _FaceState(NamedTuple):
     done: Array  # (N,) bool
 
 
-def _penta_bands(fixed: Array, sigma: Array):
-    """Bands of ``D2^T D2 + diag(sigma)`` with identity rows/columns at fixed samples."""
+def _penta_bands(fixed: Array, dtype) -> tuple[Array, Array, Array]:
+    """Bands of ``D2^T D2`` with identity rows/columns at fixed samples (loop invariant:
+    the Newton matrix of each iteration only adds the barrier diagonal to ``m0``)."""
     t = fixed.shape[0]
     idx = jnp.arange(t)[:, None]
-    row = ((idx >= 1) & (idx <= t - 2)).astype(sigma.dtype)  # second difference centred at t
+    row = ((idx >= 1) & (idx <= t - 2)).astype(dtype)  # a second difference centred at t
     prev = jnp.concatenate([jnp.zeros_like(row[:1]), row[:-1]])
     nxt = jnp.concatenate([row[1:], jnp.zeros_like(row[:1])])
-    free = (~fixed).astype(sigma.dtype)
+    free = (~fixed).astype(dtype)
     free1 = jnp.concatenate([free[1:], jnp.zeros_like(free[:1])])
     free2 = jnp.concatenate([free[2:], jnp.zeros_like(free[:2])])
-    m0 = jnp.where(fixed, 1.0, prev + 4.0 * row + nxt + sigma)
+    m0 = jnp.where(fixed, 1.0, prev + 4.0 * row + nxt)
     m1 = (-2.0 * row - 2.0 * nxt) * free * free1
     m2 = nxt * free * free2
     return m0, m1, m2
@@ -132,6 +133,8 @@ class Exact:
         state = _IPMState(delta, zl, zu, mu0, jnp.zeros_like(mu0, jnp.int32),
                           trivial | no_bounds)
 
+        m0, m1, m2 = _penta_bands(fixed, lo.dtype)
+
         def cond(s: _IPMState):
             return jnp.any(~s.done) & (jnp.max(s.iterations) < self.max_ipm_iterations)
 
@@ -158,7 +161,8 @@ class Exact:
                 return a_p, a_d
 
             zero = jnp.zeros_like(sl)
-            factor, z_a = penta_cholesky(*_penta_bands(fixed, sigma_bar), newton_rhs(zero, zero))
+            factor, z_a = penta_cholesky(jnp.where(fixed, 1.0, m0 + sigma_bar), m1, m2,
+                                         newton_rhs(zero, zero))
             dx_a = penta_back_solve(factor, z_a)
             dx_a, dzl_a, dzu_a = duals(dx_a, zero, zero)
             a_p, a_d = step_length(dx_a, dzl_a, dzu_a)
