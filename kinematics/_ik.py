@@ -1,0 +1,320 @@
+"""Inverse kinematics in JAX: box-constrained Levenberg-Marquardt, differentiable by the
+implicit function theorem.
+
+For a target pose ``T`` the solver minimises ``0.5 * |r(q, T)|^2`` over ``lower <= q <= upper``,
+where the task residual ``r`` (6,) stacks the position error ``p_T - p(q)`` (m) and
+``rotation_weight`` times an orientation error (rad) chosen by the task mask:
+
+- ``"pose"``: the rotation vector of ``R_T R(q)^T`` (full 6-D pose);
+- ``"position+axis"``: the rotation vector taking the tool axis ``R(q) u`` onto ``R_T u``
+  (roll about the tool axis is free);
+- ``"position"``: none (orientation free).
+
+Each iteration solves ``(J^T J + lambda I) dq = J^T r``, ``J`` the residual's Jacobian built
+from the geometric Jacobian (Levenberg 1944, Marquardt 1963; the damped least squares of
+Wampler 1986 and Nakamura & Hanafusa 1986), projects ``q + dq`` onto the joint box, and accepts
+the step only if the cost decreased (``lambda`` shrinks on success and grows on failure). Joint
+limits are enforced inside the iteration, not after it: joints at a bound whose gradient points
+out of the box are frozen for the step (a projected, active-set Gauss-Newton step), so every
+iterate is within limits. A solve stops when both errors are below 1/100 of their tolerances
+(about one more step than the tolerances need, by quadratic convergence), when ``lambda``
+exceeds 1e8 (no step lowers the cost: a local minimum or a bound), or after ``max_iterations``.
+Random restarts for single poses are driven from :mod:`kinematics.robot`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._chain import Chain
+from ._fk import fk, pose_and_jacobian
+from . import _so3
+
+MASKS = ("pose", "position+axis", "position")
+
+_LAMBDA_COLD = 0.3  # first-step damping from a random start (rad^-2 scale of J^T J ~ m^2)
+_LAMBDA_WARM = 1e-6  # ... from the previous sample's solution
+_LAMBDA_MIN = 1e-12
+_LAMBDA_MAX = 1e8  # beyond this no step can lower the cost: stalled
+_LAMBDA_DOWN = 0.2
+_LAMBDA_UP = 10.0
+_STOP_MARGIN = 1e-2  # iterate until the errors are this fraction of the tolerances
+
+
+class IKConfig(NamedTuple):
+    """Solver options. Only ``mask`` selects a compiled program; the others are passed to it as
+    arrays (:class:`IKParams`), so changing them does not recompile.
+
+    Attributes:
+        mask: one of ``MASKS``.
+        tool_axis: the tool axis ``u`` in the end-link frame, for ``"position+axis"``.
+        position_tolerance: success threshold on ``|p_T - p(q)|`` in m.
+        rotation_tolerance: success threshold on the orientation error in rad (the angle of
+            ``R_T R(q)^T`` for ``"pose"``, the angle between the tool axes for ``"position+axis"``).
+        max_iterations: Levenberg-Marquardt iterations per start (each one FK + Jacobian).
+        rotation_weight: m per rad: how much one radian of orientation error weighs against one
+            metre of position error in the least-squares cost (matters only when the target is
+            not reachable exactly).
+    """
+
+    mask: str = "pose"
+    tool_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    position_tolerance: float = 1e-4
+    rotation_tolerance: float = 1e-3
+    max_iterations: int = 20
+    rotation_weight: float = 0.3
+
+
+class IKParams(NamedTuple):
+    """The numeric fields of :class:`IKConfig` as arrays (an argument of the jitted solvers)."""
+
+    tool_axis: jax.Array  # (3,)
+    position_tolerance: jax.Array
+    rotation_tolerance: jax.Array
+    max_iterations: jax.Array  # int32
+    rotation_weight: jax.Array
+    min_iterations: jax.Array  # int32: steps taken even when the start is within tolerance
+    initial_damping: jax.Array  # lambda of the first step: large from a random start, small
+    # from a warm start (the previous sample's solution), where the Gauss-Newton step is right
+
+
+def params_of(cfg: IKConfig, min_iterations: int = 0,
+              initial_damping: float = _LAMBDA_COLD) -> IKParams:
+    """The :class:`IKParams` of ``cfg`` (float64 where x64 is enabled)."""
+    return IKParams(jnp.asarray(cfg.tool_axis, float), jnp.asarray(cfg.position_tolerance, float),
+                    jnp.asarray(cfg.rotation_tolerance, float),
+                    jnp.asarray(cfg.max_iterations, jnp.int32),
+                    jnp.asarray(cfg.rotation_weight, float),
+                    jnp.asarray(min_iterations, jnp.int32),
+                    jnp.asarray(initial_damping, float))
+
+
+class IKResult(NamedTuple):
+    """Result of an IK solve; leading axes ``...`` are those of the targets.
+
+    Attributes:
+        q: ``(..., n)`` joint positions (rad or m), always within the joint limits.
+        success: ``(...)`` bool: within the limits and within both tolerances.
+        position_error: ``(...)`` ``|p_T - p(q)|`` in m.
+        rotation_error: ``(...)`` orientation error in rad (see :class:`IKConfig`); NaN for
+            ``mask="position"``, where the orientation is not constrained.
+        iterations: ``(...)`` int32 iterations used by the last solve of this target.
+    """
+
+    q: object
+    success: object
+    position_error: object
+    rotation_error: object
+    iterations: object
+
+
+def _residual(chain: Chain, mask: str, prm: IKParams, q, target, pose=None, jac=None):
+    """Weighted task residual ``r`` (6,), its LM Jacobian ``J`` (6, n) with
+    ``r(q + dq) ~ r(q) - J dq`` (when ``jac`` is given), and the two unweighted errors."""
+    end = fk(chain, q) if pose is None else pose
+    p, R = end[:3, 3], end[:3, :3]
+    e_p = target[:3, 3] - p
+    pos_err = jnp.linalg.norm(e_p)
+    zeros3 = jnp.zeros(3, q.dtype)
+    if mask == "pose":
+        e_r = _so3.log(target[:3, :3] @ R.T)
+        rot_err = jnp.linalg.norm(e_r)
+        # Exact: turning the end link by omega changes e_r by -Jr^-1(e_r) omega.
+        J_r = None if jac is None else _so3.right_jacobian_inverse(e_r) @ jac[3:]
+    elif mask == "position+axis":
+        u = prm.tool_axis.astype(q.dtype)
+        a, a_t = R @ u, target[:3, :3] @ u
+        e_r = _so3.between(a, a_t)
+        rot_err = _so3.angle_between(a, a_t)
+        # Turning about a itself does not move the axis: only the normal part of omega counts.
+        J_r = None if jac is None else (jnp.eye(3, dtype=q.dtype) - jnp.outer(a, a)) @ jac[3:]
+    else:
+        e_r = zeros3
+        rot_err = jnp.full((), jnp.nan, q.dtype)
+        J_r = None if jac is None else jnp.zeros_like(jac[3:])
+    w = prm.rotation_weight
+    r = jnp.concatenate([e_p, w * e_r])
+    J = None if jac is None else jnp.concatenate([jac[:3], w * J_r])
+    return r, J, pos_err, rot_err
+
+
+def _converged(mask: str, prm: IKParams, pos_err, rot_err):
+    ok = pos_err <= prm.position_tolerance
+    if mask != "position":
+        ok = ok & (rot_err <= prm.rotation_tolerance)
+    return ok
+
+
+class _LMState(NamedTuple):
+    q: jax.Array  # current (accepted) point and its evaluation
+    r: jax.Array
+    J: jax.Array
+    cost: jax.Array
+    pos_err: jax.Array
+    rot_err: jax.Array
+    lam: jax.Array
+    evaluations: jax.Array
+    q_try: jax.Array  # the next point to evaluate
+
+
+def _spd_solve(A, b):
+    """Solve ``A x = b`` for a small symmetric positive definite ``A`` (n, n) by an unrolled
+    Cholesky factorisation: under ``vmap`` these are elementwise operations over the batch,
+    much faster on CPU than a batched LAPACK call, and quick to compile."""
+    n = b.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = A[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        L[j][j] = jnp.sqrt(d)
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x)
+
+
+def _evaluate(chain, mask, prm, q, target):
+    end, jac = pose_and_jacobian(chain, q)
+    return _residual(chain, mask, prm, q, target, pose=end, jac=jac)
+
+
+def _levenberg_marquardt(chain: Chain, mask: str, prm: IKParams, target, q0):
+    """One target ``(4, 4)`` from ``q0`` ``(n,)`` (within limits) -> :class:`IKResult`.
+
+    The loop evaluates one trial point per pass (the start point first), so the kinematics
+    appear once in the compiled program.
+    """
+    dtype = q0.dtype
+    lower = jnp.asarray(chain.lower, dtype)
+    upper = jnp.asarray(chain.upper, dtype)
+    n = q0.shape[0]
+    inf = jnp.asarray(jnp.inf, dtype)
+    state = _LMState(q=q0, r=jnp.zeros(6, dtype), J=jnp.zeros((6, n), dtype), cost=inf,
+                     pos_err=inf, rot_err=inf, lam=prm.initial_damping.astype(dtype),
+                     evaluations=jnp.asarray(0, jnp.int32), q_try=q0)
+
+    def cond(s):
+        # Iterate past the tolerance by a factor of 100: near a solution the convergence is
+        # quadratic, so this costs about one step and leaves errors far below the tolerance.
+        more = (s.evaluations <= prm.min_iterations) | ~_converged(
+            mask, prm, s.pos_err / _STOP_MARGIN, s.rot_err / _STOP_MARGIN)
+        return more & (s.evaluations <= prm.max_iterations) & (s.lam < _LAMBDA_MAX)
+
+    def body(s):
+        r, J, pe, re = _evaluate(chain, mask, prm, s.q_try, target)
+        cost = 0.5 * r @ r
+        accept = cost < s.cost  # always true for the start point (cost = inf)
+
+        def pick(a, b):
+            return jnp.where(accept, a, b)
+
+        q, r, J, cost = pick(s.q_try, s.q), pick(r, s.r), pick(J, s.J), pick(cost, s.cost)
+        pe, re = pick(pe, s.pos_err), pick(re, s.rot_err)
+        lam = jnp.where(s.evaluations == 0, s.lam, pick(
+            jnp.maximum(s.lam * _LAMBDA_DOWN, _LAMBDA_MIN), s.lam * _LAMBDA_UP))
+
+        g = J.T @ r  # descent direction of the cost
+        blocked = ((q <= lower) & (g < 0)) | ((q >= upper) & (g > 0))
+        free = ~blocked
+        A = jnp.where(free[:, None] & free[None, :], J.T @ J, 0.0)
+        A = A + jnp.diag(jnp.where(free, lam, 1.0))
+        dq = _spd_solve(A, jnp.where(free, g, 0.0))
+        q_try = jnp.clip(q + dq, lower, upper)
+        return _LMState(q, r, J, cost, pe, re, lam, s.evaluations + 1, q_try)
+
+    s = jax.lax.while_loop(cond, body, state)
+    within = jnp.all((s.q >= lower) & (s.q <= upper))
+    success = within & _converged(mask, prm, s.pos_err, s.rot_err) & jnp.all(jnp.isfinite(s.q))
+    return IKResult(s.q, success, s.pos_err, s.rot_err, s.evaluations - 1)
+
+
+def _implicit_q(chain: Chain, mask: str):
+    """``attach(target, q_star, prm) -> q_star`` whose VJP is the implicit-function-theorem
+    derivative of the IK solution with respect to the target.
+
+    At a solution ``r(q*, T) = 0``, so ``J_q dq + J_T dT = 0`` with ``J_q = dr/dq`` and
+    ``J_T = dr/dT`` (exact, by autodiff). Joints at a bound stay there (zero columns), and the
+    minimum-norm solution ``dq = -J_q^+ J_T dT`` is taken, which is the unique derivative when
+    ``J_q`` has full column rank and the least-motion one for redundant tasks (e.g. position only
+    on a 6-joint arm). Near a singularity of ``J_q`` the derivative is large, as it truly is.
+    Where the solve failed (``r != 0``) this is the derivative of the linearised problem only.
+    """
+    lower, upper = jnp.asarray(chain.lower), jnp.asarray(chain.upper)
+
+    def residual(q, target, prm):
+        return _residual(chain, mask, prm, q, target)[0]
+
+    @jax.custom_vjp
+    def attach(target, q, prm):
+        return q
+
+    def fwd(target, q, prm):
+        return q, (target, q, prm)
+
+    def bwd(res, g):
+        target, q, prm = res
+        Jq = jax.jacfwd(residual, argnums=0)(q, target, prm)
+        active = (q <= lower) | (q >= upper)
+        Jq = jnp.where(active[None, :], 0.0, Jq)
+        v = jnp.linalg.pinv(Jq, rtol=1e-10).T @ g
+        _, vjp_target = jax.vjp(lambda t: residual(q, t, prm), target)
+        (g_target,) = vjp_target(-v)
+        zero_prm = jax.tree_util.tree_map(_zero_cotangent, prm)
+        return g_target, jnp.zeros_like(q), zero_prm
+
+    attach.defvjp(fwd, bwd)
+    return attach
+
+
+def _zero_cotangent(x):
+    if jnp.issubdtype(x.dtype, jnp.inexact):
+        return jnp.zeros_like(x)
+    return np.zeros(x.shape, dtype=jax.dtypes.float0)
+
+
+def solve_single(chain: Chain, mask: str):
+    """``(target (4, 4), q0 (n,), prm) -> IKResult`` for one target; ``q`` is differentiable in
+    ``target`` (by the implicit function theorem), nothing else carries a gradient."""
+    attach = _implicit_q(chain, mask)
+
+    def solve(target, q0, prm):
+        sol = jax.lax.stop_gradient(_levenberg_marquardt(chain, mask, prm, target, q0))
+        return sol._replace(q=attach(target, sol.q, prm))
+
+    return solve
+
+
+def batch_solver(chain: Chain, mask: str):
+    """Jitted ``(targets (N, 4, 4), q0 (N, n), prm) -> IKResult`` with ``(N, ...)`` fields."""
+    return jax.jit(jax.vmap(solve_single(chain, mask), in_axes=(0, 0, None)))
+
+
+def trajectory_solver(chain: Chain, mask: str):
+    """Jitted ``(targets (B, T, 4, 4), q0 (B, n), prm) -> IKResult`` with ``(B, T, ...)`` fields.
+
+    Sample t starts from the solution of sample t - 1 (sample 0 from ``q0``): a ``lax.scan`` over
+    time, ``vmap``-ed over queries, so the joint path follows the nearest solution branch.
+    Pass ``prm`` with ``min_iterations=1`` and ``initial_damping=_LAMBDA_WARM``: every sample
+    then takes at least one undamped step, so ``q`` follows the target closely instead of
+    resting until the error exceeds the tolerance (which would make a staircase of the joint
+    path).
+    """
+    solve = solve_single(chain, mask)
+
+    def one(targets, q0, prm):
+        def step(q_prev, target):
+            sol = solve(target, q_prev, prm)
+            return sol.q, sol
+
+        _, sols = jax.lax.scan(step, q0, targets)
+        return sols
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))

@@ -1,0 +1,211 @@
+"""The ``mtm`` command (also ``python -m mtm_jax``).
+
+::
+
+    mtm sweep CONFIG [--out DIR] [--resume]   generalization sweep (mtm_jax.sweep)
+    mtm datasets                              the built-in demos
+    mtm dilemma CONFIG [--out DIR]            experiments.dilemma
+    mtm adapt CONFIG [--out DIR]              experiments.adaptation
+    mtm --version
+
+A user's mistake (a missing file, an invalid config, an output folder of another sweep)
+is one message on stderr and exit status 2, without a traceback; an interrupted sweep
+exits with 130 and resumes when run again.
+
+The JAX persistent compilation cache is enabled for every command that computes, in
+``$MTM_JAX_CACHE_DIR`` or else ``$XDG_CACHE_HOME/mtm_jax/jax`` (``~/.cache/mtm_jax/jax``),
+so repeated runs do not recompile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from pathlib import Path
+
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+_EXPERIMENTS = {
+    "dilemma": ("experiments.dilemma", "the paper's generalization/pattern dilemma comparison"),
+    "adapt": ("experiments.adaptation", "online adaptation: re-planning after perturbations"),
+}
+
+
+class _UserError(Exception):
+    """A mistake to report in one line, without a traceback."""
+
+
+def cache_dir() -> Path:
+    """Where the CLI keeps JAX's persistent compilation cache."""
+    env = os.environ.get("MTM_JAX_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "mtm_jax" / "jax"
+
+
+def enable_compilation_cache() -> Path:
+    """Turn on JAX's persistent compilation cache (CLI only: a library must not change
+    global JAX settings for its users)."""
+    import jax
+
+    path = cache_dir()
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    # Cache every compiled kernel, not only those that took > 1 s to compile.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
+def _version() -> str:
+    from mtm_jax import __version__
+
+    return f"mtm-jax {__version__}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mtm",
+        description="Motion Trajectory Morphing: exact, batched, in JAX.",
+        epilog="Run 'mtm COMMAND --help' for a command's options.",
+    )
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "sweep", help="run a generalization sweep from a YAML config",
+        description="Morph every demo of the config's dataset to its new start/goal "
+        "queries and write a results table, trajectories, figures and summary.json. A "
+        "rerun with the same config and output folder continues from the finished chunks.",
+    )
+    p.add_argument("config", metavar="CONFIG", help="YAML sweep configuration (see configs/)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: the config's output.dir)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted sweep in the output folder; refuse to start afresh")
+    g = p.add_argument_group(
+        "across machines",
+        "Run the same command on every machine, with one output folder on a shared file "
+        "system: jax.distributed.initialize() connects the processes (cluster environments "
+        "such as SLURM or Open MPI are detected; else give the three options below), each "
+        "process solves its share of the chunks and process 0 writes the outputs.")
+    g.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first")
+    g.add_argument("--coordinator", metavar="HOST:PORT", help="address of process 0")
+    g.add_argument("--num-processes", type=int, metavar="N", help="number of processes")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0..N-1")
+    p.set_defaults(handler=_cmd_sweep)
+
+    p = sub.add_parser("datasets", help="list the built-in demos",
+                       description="List the built-in demos: the LASA shapes and the synthetic sine.")
+    p.set_defaults(handler=_cmd_datasets)
+
+    for name, (module, text) in _EXPERIMENTS.items():
+        p = sub.add_parser(name, help=text, description=f"{text} ({module}.run).")
+        p.add_argument("config", metavar="CONFIG", help="YAML experiment configuration")
+        p.add_argument("--out", metavar="DIR", help="output folder (default: from the config)")
+        p.set_defaults(handler=_cmd_experiment, module=module)
+    return parser
+
+
+def _cmd_sweep(args) -> int:
+    from mtm_jax.sweep import run_sweep
+
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if any(v is not None for v in given) and not args.distributed:
+        raise _UserError("--coordinator, --num-processes and --process-id need --distributed")
+    enable_compilation_cache()
+    if args.distributed:
+        import jax
+
+        try:
+            jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        except (ValueError, RuntimeError) as exc:
+            raise _UserError(f"jax.distributed.initialize() failed: {exc}") from None
+    t0 = time.perf_counter()
+    result = run_sweep(args.config, args.out, resume=args.resume)
+    if result.summary is None:
+        import jax
+
+        print(f"process {jax.process_index()}: finished its chunks in "
+              f"{time.perf_counter() - t0:.1f} s; process 0 writes the outputs")
+        return 0
+    s = result.summary
+    n = sum(r["queries"] for r in s["runs"])
+    state = "all converged" if s["all_converged"] else "NOT all converged (see the table)"
+    print(f"{s['sweep']}: {n} quer{'y' if n == 1 else 'ies'} in {len(s['runs'])} run(s), "
+          f"{time.perf_counter() - t0:.1f} s, "
+          f"{state}")
+    print(f"results in {result.out_dir}/ (table {result.table.name}, summary.json, "
+          f"{len(s['figures'])} figures)")
+    return 0
+
+
+def _cmd_datasets(args) -> int:
+    from mtm_jax.data import lasa_shapes
+
+    shapes = lasa_shapes()
+    print(f"lasa: {len(shapes)} shapes x 7 demos x 1000 samples, 2-D, mm "
+          "(dataset: {source: lasa, shapes: [...]})")
+    for name in shapes:
+        print(f"  {name}")
+    print("sine: the paper's Fig. 2 demo, 1-D (dataset: {source: sine, samples: T})")
+    print("files: your own (T, D) demos in .npy, .npz or .csv (dataset: {source: files, files: [...]})")
+    return 0
+
+
+def _cmd_experiment(args) -> int:
+    try:
+        module = importlib.import_module(args.module)
+    except ModuleNotFoundError as exc:
+        missing = exc.name or str(exc)
+        if args.module.startswith(missing) or missing == args.module:
+            raise _UserError(
+                f"{args.module} is not available in this installation "
+                "(run from a checkout of the repository that contains experiments/)"
+            ) from None
+        raise _UserError(
+            f"{args.module} needs the module {missing!r}, which is not "
+            "installed (see the README's installation options)"
+        ) from None
+    if not callable(getattr(module, "run", None)):
+        raise _UserError(f"{args.module} has no run(config_path, out_dir)")
+    enable_compilation_cache()
+    path = module.run(args.config, args.out)
+    print(f"results in {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mtm`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USER_ERROR
+    from mtm_jax.config import ConfigError
+    from mtm_jax.sweep import SweepError
+
+    try:
+        return args.handler(args)
+    except (ConfigError, SweepError, _UserError) as exc:
+        print(f"mtm {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"mtm {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except BrokenPipeError:  # e.g. `mtm datasets | head`
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the flush at exit
+        return 0
+    except KeyboardInterrupt:
+        print(f"mtm {args.command}: interrupted; finished chunks are kept: run the same "
+              "command again to continue", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

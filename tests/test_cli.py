@@ -1,0 +1,159 @@
+"""The mtm command: help, version, datasets, errors without tracebacks, delegation."""
+
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+import mtm_jax
+from mtm_jax import cli
+from mtm_jax.data import lasa_shapes
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def run_main(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_version_and_help(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"mtm-jax {mtm_jax.__version__}"
+    for argv in ([], ["sweep"], ["datasets"], ["dilemma"], ["adapt"]):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(argv + ["--help"])
+        assert exit_.value.code == 0
+        out = capsys.readouterr().out
+        assert out.startswith("usage: mtm")
+    with pytest.raises(SystemExit):
+        cli.main(["sweep", "--help"])
+    out = capsys.readouterr().out
+    assert "--resume" in out and "--out DIR" in out and "CONFIG" in out
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    code, out, err = run_main(capsys)
+    assert code == 2 and "usage: mtm" in err
+
+
+def test_unknown_command_is_an_argparse_error(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["sweeep"])
+    assert exit_.value.code == 2
+    assert "invalid choice: 'sweeep'" in capsys.readouterr().err
+
+
+def test_datasets_lists_every_lasa_shape(capsys):
+    code, out, _ = run_main(capsys, "datasets")
+    assert code == 0
+    listed = [line.strip() for line in out.splitlines() if line.startswith("  ")]
+    assert listed == lasa_shapes()
+    assert "sine" in out and "files" in out
+
+
+@pytest.mark.parametrize("doc, text", [
+    (None, "no such configuration file"),
+    ("queries: {kind: random}\n", "missing required key"),
+    ({"dataset": {"source": "lasa", "shapes": ["Angel"]}, "queries": {"kind": "random", "count": 1,
+      "seed": 0, "start_offset": 0, "goal_offset": 0}, "output": {"dir": "x"}},
+     "dataset.shapes[0]: expected a LASA shape name (did you mean 'Angle'?); available: Angle"),
+    ("a: [1\n", "invalid YAML"),
+])
+def test_user_mistakes_are_one_line_without_traceback(capsys, tmp_path, doc, text):
+    path = tmp_path / "c.yaml"
+    if doc is not None:
+        path.write_text(doc if isinstance(doc, str) else yaml.safe_dump(doc))
+    code, out, err = run_main(capsys, "sweep", str(path), "--out", str(tmp_path / "o"))
+    assert code == 2
+    assert err.startswith("mtm sweep: error: ") and text in err, err
+    assert "Traceback" not in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_console_script_subprocess_has_no_traceback(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-m", "mtm_jax", "sweep", str(tmp_path / "none.yaml")],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "no such configuration file" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "mtm_jax", "--version"], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.startswith("mtm-jax ")
+
+
+def test_sweep_command_end_to_end(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("MTM_JAX_CACHE_DIR", str(tmp_path / "cache"))
+    import jax
+
+    before = jax.config.jax_compilation_cache_dir
+    doc = {
+        "dataset": {"source": "sine", "samples": 40},
+        "queries": {"kind": "explicit", "starts": [[0.8], [0.1]], "goals": [[-0.3], [0.0]]},
+        "bounds": {"kind": "segments", "segments": [{"from": 0.0, "to": 0.5, "lower": -2, "upper": 2},
+                                                    {"from": 0.5, "to": 1.0, "lower": -0.7, "upper": 0.7}]},
+        "output": {"dir": str(tmp_path / "ignored")},
+        "figures": {"enabled": False},
+    }
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    try:
+        code, out, err = run_main(capsys, "sweep", str(path), "--out", str(tmp_path / "res"))
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "cache")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    assert code == 0, err
+    assert "s: 2 queries in 1 run(s)" in out and "all converged" in out
+    assert (tmp_path / "res" / "summary.json").is_file()
+    assert not (tmp_path / "ignored").exists()
+    code, out, err = run_main(capsys, "sweep", str(path), "--out", str(tmp_path / "res"), "--resume")
+    assert code == 0 and "reused 1 of 1 finished chunks" in err
+    jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_cache_dir_default_and_override(monkeypatch, tmp_path):
+    monkeypatch.delenv("MTM_JAX_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cli.cache_dir() == tmp_path / "xdg" / "mtm_jax" / "jax"
+    monkeypatch.setenv("MTM_JAX_CACHE_DIR", str(tmp_path / "mine"))
+    assert cli.cache_dir() == tmp_path / "mine"
+
+
+def test_experiment_commands_delegate(capsys, monkeypatch, tmp_path):
+    calls = []
+    fake = types.ModuleType("experiments.dilemma")
+    fake.run = lambda config_path, out_dir: calls.append((config_path, out_dir)) or tmp_path
+    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
+    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
+    code, out, _ = run_main(capsys, "dilemma", "conf.yaml", "--out", "there")
+    assert code == 0 and calls == [("conf.yaml", "there")]
+    assert out.strip() == f"results in {tmp_path}"
+    code, _, _ = run_main(capsys, "dilemma", "conf.yaml")
+    assert calls[-1] == ("conf.yaml", None)
+
+
+def test_experiment_errors_are_clean(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "experiments.adaptation", None)  # import fails
+    code, _, err = run_main(capsys, "adapt", "conf.yaml")
+    assert code == 2 and "experiments.adaptation is not available" in err
+    assert "Traceback" not in err
+
+    from mtm_jax.config import ConfigError
+
+    def bad_run(config_path, out_dir):
+        raise ConfigError(config_path, "experiment.trials", "expected an integer >= 1, got 0")
+
+    fake = types.ModuleType("experiments.dilemma")
+    fake.run = bad_run
+    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
+    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
+    code, _, err = run_main(capsys, "dilemma", "d.yaml")
+    assert code == 2
+    assert err == "mtm dilemma: error: d.yaml: experiment.trials: expected an integer >= 1, got 0\n"
