@@ -177,3 +177,15 @@ def test_property_kkt_endpoints_feasible(t, seed, width):
     assert viol == 0.0
     assert face_err <= 1e-9 * max(np.ptp(demo), 1.0)
     assert min_mult >= -1e-10
+
+
+def test_blocked_solve_equals_one_wide_batch():
+    rng = np.random.default_rng(8)
+    demos, starts, goals, lower, upper = random_problem(rng, 21, 60, 2)
+    blocked = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
+                                  solver=mtm_jax.Exact(block_size=16))  # 42 lanes: 3 blocks, padded
+    wide = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
+                               solver=mtm_jax.Exact(block_size=0))
+    np.testing.assert_array_equal(np.asarray(blocked.x), np.asarray(wide.x))
+    np.testing.assert_array_equal(np.asarray(blocked.iterations), np.asarray(wide.iterations))
+    assert bool(np.all(blocked.converged))

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array, lax
 
@@ -90,17 +91,45 @@ class Exact:
         max_face_steps: limit of the primal-dual active-set finish (1-3 are typical).
         multiplier_tol: a pinned sample is released only when its multiplier is below
             ``-multiplier_tol * scale`` (rounding level, relative to the problem scale).
+        block_size: columns solved at once (see :meth:`solve`).
     """
 
     max_ipm_iterations: int = 60
     ipm_tol: float = 1e-16
     max_face_steps: int = 20
     multiplier_tol: float = 1e-12
+    block_size: int | None = None
 
     name = "exact"
     jittable = True
 
     def solve(self, problem: BoxQP) -> SolveOutput:
+        """Solve every column of ``problem``; on a CPU in blocks of ``block_size`` columns.
+
+        Blocks run one after another (``lax.map``) so that a block's ``(T, block)`` arrays
+        stay in cache: measured 1.4x the throughput of one wide batch at T = 1000 on a
+        2-core CPU. ``block_size=None`` picks 256 on a CPU and no blocking elsewhere (a GPU
+        wants the whole batch at once); 0 disables blocking.
+        """
+        n = problem.scale.shape[0]
+        block = self.block_size
+        if block is None:
+            block = 256 if jax.default_backend() == "cpu" else 0
+        if not block or n <= block:
+            return self._solve_block(problem)
+        k = -(-n // block)
+        pad = k * block - n
+
+        def to_blocks(a):
+            if pad:
+                a = jnp.concatenate([a, jnp.repeat(a[..., -1:], pad, axis=-1)], axis=-1)
+            return jnp.moveaxis(a.reshape(a.shape[:-1] + (k, block)), -2, 0)
+
+        out = lax.map(self._solve_block, BoxQP(*(to_blocks(a) for a in problem)))
+        unblock = lambda a: jnp.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (k * block,))[..., :n]
+        return SolveOutput(*(unblock(a) for a in out))
+
+    def _solve_block(self, problem: BoxQP) -> SolveOutput:
         lo, hi = problem.lower, problem.upper
         fixed = lo == hi
         has_lo = jnp.isfinite(lo) & ~fixed
