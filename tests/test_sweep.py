@@ -324,7 +324,13 @@ def test_a_swept_parameter_expands_to_runs_in_one_table(tmp_path):
     cfg = tiny(tmp_path, output={"dir": str(tmp_path / "o"), "table": "auto"},
                figures={"enabled": False}, sweep={"bounds.relative_width": [0.3, 0.9]})
     result = run_sweep(cfg)
-    assert result.out_dir == tmp_path / "o" and result.table.suffix == ".parquet"
+    try:
+        import pyarrow  # noqa: F401
+
+        expected = ".parquet"
+    except ImportError:
+        expected = ".csv"
+    assert result.out_dir == tmp_path / "o" and result.table.suffix == expected
     table = read_table(result.table)
     assert len(table["run"]) == 2 * 24
     assert list(table["run"][:24]) == ["run0"] * 24 and list(table["run"][24:]) == ["run1"] * 24
