@@ -95,7 +95,7 @@ def clarabel_loop(demos, starts, goals, lower, upper):
     return out
 
 
-def run_bounded(name, t, b, args, results):
+def run_bounded(name, t, b, subset, args, results):
     demos, starts, goals, lower, upper = lasa_queries(t, b, args.seed)
     rng = np.ptp(demos, axis=1)  # (B, D) demo range, the error unit
     t0 = time.perf_counter()
@@ -118,7 +118,7 @@ def run_bounded(name, t, b, args, results):
             "max_violation_rel": float(np.max(res.max_violation / rng)),
         },
     }
-    k = min(args.subset, b)
+    k = min(subset, b)
     sub = tuple(a[:k] for a in (demos, starts, goals, lower, upper))
     err = lambda x: float(np.max(np.abs(np.asarray(x) - x_ref[:k]) / rng[:k, None, :]))
     if args.bvls and t <= 200:
@@ -183,7 +183,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--out", default="benchmarks/results/solvers.json")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--subset", type=int, default=16, help="queries given to the slow baselines")
+    ap.add_argument("--subset", type=int, default=16, help="W2 queries given to the slow baselines")
+    ap.add_argument("--w3-subset", type=int, default=4, help="W3 queries given to the slow baselines")
     ap.add_argument("--w1-b", type=int, default=4096)
     ap.add_argument("--w2-b", type=int, default=1024)
     ap.add_argument("--w3-b", type=int, default=256)
@@ -197,9 +198,9 @@ def main():
     if "W1" in wl:
         run_unbounded(args, results)
     if "W2" in wl:
-        run_bounded("W2", 200, args.w2_b, args, results)
+        run_bounded("W2", 200, args.w2_b, args.subset, args, results)
     if "W3" in wl:
-        run_bounded("W3", 1000, args.w3_b, args, results)
+        run_bounded("W3", 1000, args.w3_b, args.w3_subset, args, results)
     meta = {
         "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
         "jax": jax.__version__, "device": str(jax.devices()[0]), "python": platform.python_version(),

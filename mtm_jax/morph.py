@@ -136,14 +136,15 @@ def _prepare(demos, starts, goals, lower, upper):
 
 
 @partial(jax.jit, static_argnames=("solver",))
-def _solve_columns(problem: BoxQP, columns, solver):
-    sub = BoxQP(*(a[..., columns] for a in problem))
-    out = solver.solve(sub)
-    n = problem.scale.shape[0]
-    delta = jnp.zeros_like(problem.lower).at[:, columns].set(out.delta)
-    converged = jnp.ones(n, bool).at[columns].set(out.converged)
-    iterations = jnp.zeros(n, jnp.int32).at[columns].set(out.iterations)
-    return delta, converged, iterations
+def _solve_columns(problem: BoxQP, columns, solver, delta, converged, iterations):
+    """Solve the problems in ``columns`` and write their results into the full arrays."""
+    out = solver.solve(BoxQP(*(a[..., columns] for a in problem)))
+    return (
+        delta.at[:, columns].set(out.delta),
+        converged.at[columns].set(out.converged),
+        # set, not add: padded columns repeat a problem, and must count it once
+        iterations.at[columns].set(iterations[columns] + out.iterations),
+    )
 
 
 @jax.jit
@@ -168,25 +169,29 @@ def _bucket(n_active: int, n: int) -> int:
 
 def _solve_bounded(demos, starts, goals, lower, upper, solver) -> MorphResult:
     problem, base, trivial = _prepare(demos, starts, goals, lower, upper)
-    # Only problems whose bounds are active need the solver: gather them (padded to a
-    # bucket size by repeating one of them) instead of running every lane.
-    active = np.flatnonzero(~np.asarray(trivial))
     n = trivial.shape[0]
-    if active.size == 0:
-        delta = jnp.zeros_like(problem.lower)
-        converged, iterations = jnp.ones(n, bool), jnp.zeros(n, jnp.int32)
-    elif solver.jittable:
-        columns = np.full(_bucket(active.size, n), active[0])
-        columns[: active.size] = active
-        delta, converged, iterations = _solve_columns(problem, jnp.asarray(columns), solver)
-    else:
-        out = solver.solve(BoxQP(*(np.asarray(a)[..., active] for a in problem)))
-        delta = np.zeros(problem.lower.shape)
-        delta[:, active] = out.delta
-        converged = np.ones(n, bool)
-        converged[active] = out.converged
-        iterations = np.zeros(n, np.int32)
-        iterations[active] = out.iterations
+    delta = jnp.zeros_like(problem.lower)
+    converged, iterations = jnp.ones(n, bool), jnp.zeros(n, jnp.int32)
+    # Only problems whose bounds are active need a solver: gather them (padded to a bucket
+    # size by repeating one of them) instead of running every lane. A solver with several
+    # passes gets the problems each pass left uncertified.
+    todo = np.flatnonzero(~np.asarray(trivial))
+    for k, current in enumerate(solver.passes() if hasattr(solver, "passes") else (solver,)):
+        if todo.size == 0:
+            break
+        size = _bucket(todo.size, n)
+        if current.jittable:
+            columns = np.full(max(size, 1), todo[0])
+            columns[: todo.size] = todo
+            delta, converged, iterations = _solve_columns(
+                problem, jnp.asarray(columns), current, delta, converged, iterations
+            )
+        else:
+            out = current.solve(BoxQP(*(np.asarray(a)[..., todo] for a in problem)))
+            delta = jnp.asarray(delta).at[:, todo].set(out.delta)
+            converged = jnp.asarray(converged).at[todo].set(out.converged)
+            iterations = jnp.asarray(iterations).at[todo].add(out.iterations)
+        todo = todo[~np.asarray(converged)[todo]]
     return _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged,
                            iterations)
 
@@ -255,7 +260,8 @@ def _check_inputs(demos, starts, goals, lower, upper):
     return demos, starts, goals, lo_src, hi_src
 
 
-def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact") -> MorphResult:
+def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact",
+                obstacles=None) -> MorphResult:
     """Morph demos to new starts and goals (Algorithm 1), all queries and dimensions at once.
 
     Args:
@@ -269,6 +275,9 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact")
         solver: ``"exact"`` (default, :class:`mtm_jax.solvers.Exact`), ``"lbfgsb"`` (the
             paper's L-BFGS-B through jaxopt), ``"scipy"`` (scipy's L-BFGS-B, one problem at
             a time, a reference), or a solver instance with its options.
+        obstacles: ``None`` or :class:`mtm_jax.Spheres`: the trajectories then also avoid
+            these obstacles (Algorithm 2, :func:`mtm_jax.avoid.morph_avoiding`; the result
+            is an :class:`mtm_jax.AvoidResult`, whose first fields are these).
 
     Inputs of any real dtype are converted to float64, and the computation runs in float64
     (x64 is enabled for the call only).
@@ -284,12 +293,18 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact")
     solver = resolve_solver(solver)
     with jax.enable_x64(True):
         demos, starts, goals, lo, hi = _check_inputs(demos, starts, goals, lower, upper)
+        if obstacles is not None:
+            from mtm_jax.avoid import morph_avoiding
+
+            return morph_avoiding(demos, starts, goals, lower, upper, obstacles=obstacles,
+                                  solver=solver)
         if lo is None:
             return _morph_unbounded(demos, starts, goals)
         return _solve_bounded(demos, starts, goals, lo, hi, solver)
 
 
-def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> MorphResult:
+def morph(demo, start, goal, lower=None, upper=None, *, solver="exact",
+          obstacles=None) -> MorphResult:
     """One query of :func:`morph_batch`.
 
     Args:
@@ -297,9 +312,12 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> Morph
         start, goal: ``(D,)``.
         lower, upper: ``None`` or broadcastable to ``(T, D)``.
         solver: as in :func:`morph_batch`.
+        obstacles: ``None`` or :class:`mtm_jax.Spheres` with ``(K, D)`` centers, as in
+            :func:`morph_batch`.
 
     Returns:
-        :class:`MorphResult` with ``x`` ``(T, D)`` and ``(D,)`` fields.
+        :class:`MorphResult` with ``x`` ``(T, D)`` and ``(D,)`` fields (an
+        :class:`mtm_jax.AvoidResult` without the ``B`` axis with obstacles).
     """
     demo = v.as_float64("demo", demo)
     start = v.as_float64("start", start)
@@ -310,5 +328,6 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> Morph
         if arr.shape != (demo.shape[1],):
             raise ValueError(f"{name}: expected ({demo.shape[1]},), got shape {arr.shape}")
     add_b = lambda a: None if a is None else np.asarray(v.as_float64("bounds", a))[None]
-    res = morph_batch(demo, start[None], goal[None], add_b(lower), add_b(upper), solver=solver)
-    return MorphResult(*(f[0] for f in res))
+    res = morph_batch(demo, start[None], goal[None], add_b(lower), add_b(upper), solver=solver,
+                      obstacles=obstacles)
+    return type(res)(*(f[0] for f in res))

@@ -144,7 +144,7 @@ def test_dissimilarity_matches_formula():
 def test_not_converged_is_reported():
     rng = np.random.default_rng(7)
     demos, starts, goals, lower, upper = random_problem(rng, 8, 300, 2)
-    starved = mtm_jax.Exact(max_ipm_iterations=2, max_face_steps=1)
+    starved = mtm_jax.Exact(cold_steps=1, max_ipm_iterations=2, max_face_steps=1)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=starved)
     good = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
     assert bool(np.all(good.converged))
@@ -189,3 +189,15 @@ def test_blocked_solve_equals_one_wide_batch():
     np.testing.assert_array_equal(np.asarray(blocked.x), np.asarray(wide.x))
     np.testing.assert_array_equal(np.asarray(blocked.iterations), np.asarray(wide.iterations))
     assert bool(np.all(blocked.converged))
+
+
+@pytest.mark.parametrize("method", ["active_set", "interior_point"])
+def test_each_exact_method_alone_is_exact(method):
+    rng = np.random.default_rng(9)
+    demos, starts, goals, lower, upper = random_problem(rng, 4, 200, 2)
+    solver = mtm_jax.Exact(method=method, cold_steps=50)
+    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=solver)
+    assert bool(np.all(res.converged))
+    for b in range(4):
+        ref = bvls(demos[b, :, 0], starts[b, 0], goals[b, 0], lower[b, :, 0], upper[b, :, 0])
+        assert np.max(np.abs(np.asarray(res.x[b, :, 0]) - ref)) <= 1e-8 * np.ptp(demos[b, :, 0])

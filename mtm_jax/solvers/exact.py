@@ -13,7 +13,7 @@ repairs any sample the interior point misclassified.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import jax
@@ -92,6 +92,12 @@ class Exact:
         multiplier_tol: a pinned sample is released only when its multiplier is below
             ``-multiplier_tol * scale`` (rounding level, relative to the problem scale).
         block_size: columns solved at once (see :meth:`solve`).
+        method: ``"interior_point"`` (interior point, then the exact finish),
+            ``"active_set"`` (the exact finish started from the closed form, at most
+            ``cold_steps`` solves: fast, certifies most problems, may end unconverged), or
+            ``"auto"`` (the active-set pass, then the interior point where it did not
+            certify the optimum).
+        cold_steps: limit of the active-set pass.
     """
 
     max_ipm_iterations: int = 60
@@ -99,6 +105,8 @@ class Exact:
     max_face_steps: int = 20
     multiplier_tol: float = 1e-12
     block_size: int | None = None
+    method: str = "auto"
+    cold_steps: int = 8
 
     name = "exact"
     jittable = True
@@ -129,21 +137,59 @@ class Exact:
         unblock = lambda a: jnp.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (k * block,))[..., :n]
         return SolveOutput(*(unblock(a) for a in out))
 
+    def passes(self) -> tuple["Exact", ...]:
+        """The solvers :func:`mtm_jax.morph_batch` applies in turn, each to the problems the
+        previous one did not certify: for ``method="auto"`` the cheap active-set pass first,
+        then the interior point for the rest (so that most problems never pay for it)."""
+        if self.method != "auto":
+            return (self,)
+        return (replace(self, method="active_set"), replace(self, method="interior_point"))
+
     def _solve_block(self, problem: BoxQP) -> SolveOutput:
+        if self.method not in ("auto", "active_set", "interior_point"):
+            raise ValueError(
+                f"Exact.method: expected 'auto', 'active_set' or 'interior_point', "
+                f"got {self.method!r}"
+            )
         lo, hi = problem.lower, problem.upper
         fixed = lo == hi
         has_lo = jnp.isfinite(lo) & ~fixed
         has_hi = jnp.isfinite(hi) & ~fixed
         # The closed form (delta = 0) is optimal wherever it is feasible: J = 0.
         trivial = jnp.all((lo <= 0.0) & (hi >= 0.0), axis=0)
-        ipm = self._interior_point(problem, fixed, has_lo, has_hi, trivial)
-        at_lower = has_lo & (ipm.zl > ipm.delta - lo)
-        at_upper = has_hi & (ipm.zu > hi - ipm.delta)
-        face = self._active_set_finish(problem, fixed, has_lo, has_hi, at_lower, at_upper,
-                                       trivial)
-        delta = jnp.where(trivial[None, :], 0.0, face.delta)
-        iterations = jnp.where(trivial, 0, ipm.iterations + face.steps).astype(jnp.int32)
-        return SolveOutput(delta, face.done | trivial, iterations)
+        none = jnp.zeros_like(fixed)
+
+        def interior_point() -> SolveOutput:
+            ipm = self._interior_point(problem, fixed, has_lo, has_hi, trivial)
+            at_lower = has_lo & (ipm.zl > ipm.delta - lo)
+            at_upper = has_hi & (ipm.zu > hi - ipm.delta)
+            face = self._active_set_finish(problem, fixed, has_lo, has_hi, at_lower,
+                                           at_upper, trivial, self.max_face_steps)
+            return SolveOutput(face.delta, face.done, ipm.iterations + face.steps)
+
+        if self.method == "interior_point":
+            out = interior_point()
+        else:
+            # From the closed form, pin the violation peaks until the face is optimal: a few
+            # QR solves where the bounds touch the trajectory at a few places (most
+            # problems); the interior point is the fallback for the rest.
+            face = self._active_set_finish(problem, fixed, has_lo, has_hi, none, none,
+                                           trivial, self.cold_steps)
+            out = SolveOutput(face.delta, face.done, face.steps)
+            if self.method == "auto":
+                def fallback(cold: SolveOutput) -> SolveOutput:
+                    warm = interior_point()
+                    keep = cold.converged
+                    return SolveOutput(
+                        jnp.where(keep[None, :], cold.delta, warm.delta),
+                        keep | warm.converged,
+                        cold.iterations + jnp.where(keep, 0, warm.iterations),
+                    )
+
+                out = lax.cond(jnp.all(out.converged), lambda c: c, fallback, out)
+        delta = jnp.where(trivial[None, :], 0.0, out.delta)
+        iterations = jnp.where(trivial, 0, out.iterations).astype(jnp.int32)
+        return SolveOutput(delta, out.converged | trivial, iterations)
 
     def _interior_point(self, problem, fixed, has_lo, has_hi, trivial) -> _IPMState:
         lo, hi, scale = problem.lower, problem.upper, problem.scale
@@ -220,7 +266,7 @@ class Exact:
         return lax.while_loop(cond, body, state)
 
     def _active_set_finish(self, problem, fixed, has_lo, has_hi, at_lower, at_upper,
-                           trivial) -> _FaceState:
+                           trivial, max_steps) -> _FaceState:
         lo, hi, scale = problem.lower, problem.upper, problem.scale
         gtol = self.multiplier_tol * scale[None, :]
 
@@ -249,7 +295,7 @@ class Exact:
                            same | trivial)
 
         def cond(s: _FaceState):
-            return jnp.any(~s.done) & (jnp.max(s.steps) < self.max_face_steps)
+            return jnp.any(~s.done) & (jnp.max(s.steps) < max_steps)
 
         def body(s: _FaceState):
             delta = face_solve(s.at_lower, s.at_upper)

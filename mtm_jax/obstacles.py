@@ -1,0 +1,164 @@
+"""Spherical obstacles (circles in 2-D, spheres in 3-D) and distances to them.
+
+An obstacle is a center ``c`` and a radius ``r`` (paper, section 2.3: the tuple
+``(c1, c2, c3, r)``). A point ``p`` is *free* when ``|p - c| >= r`` and *collides* when
+``|p - c| < r``; touching the surface is allowed. A segment between two consecutive samples
+collides when its closest point to ``c`` is closer than ``r``.
+
+Everything here is a pure JAX function of arrays (jitted, batched over queries and
+obstacles); :func:`check_spheres` is the host-side validation used by the entry points.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from mtm_jax import _validate as v
+
+
+class Spheres(NamedTuple):
+    """Spherical obstacles, a pytree (a NamedTuple of two arrays).
+
+    Attributes:
+        centers: ``(K, D)`` obstacles shared by every query, or ``(B, K, D)`` per query;
+            same units as the trajectories.
+        radii: ``(K,)`` or ``(B, K)``, finite and ``>= 0``. A radius of 0 is an inert
+            obstacle (nothing is closer than 0 to its center): use it to pad queries that
+            have fewer obstacles than ``K``.
+
+    Example::
+
+        obstacles = mtm_jax.Spheres(centers=[[10.0, -5.0]], radii=[3.0])
+        res = mtm_jax.morph_batch(demos, starts, goals, obstacles=obstacles)
+    """
+
+    centers: Array
+    radii: Array
+
+
+def check_spheres(obstacles, b: int, d: int, name: str = "obstacles") -> Spheres:
+    """Validate ``obstacles`` and broadcast it to ``B`` queries (host side, numpy).
+
+    Args:
+        obstacles: a :class:`Spheres`.
+        b: the number of queries ``B``.
+        d: the task dimension ``D`` (must be >= 2: a 1-D obstacle cannot be gone around).
+
+    Returns:
+        :class:`Spheres` of float64 numpy arrays ``(B, K, D)`` and ``(B, K)``.
+
+    Raises:
+        TypeError: not a :class:`Spheres`.
+        ValueError: wrong shapes, non-finite values, negative radii, ``D < 2``.
+    """
+    if not isinstance(obstacles, Spheres):
+        raise TypeError(
+            f"{name}: expected mtm_jax.Spheres(centers, radii), got {type(obstacles).__name__}"
+        )
+    centers = v.as_float64(f"{name}.centers", obstacles.centers)
+    radii = v.as_float64(f"{name}.radii", obstacles.radii)
+    if d < 2:
+        raise ValueError(
+            f"{name}: obstacles need trajectories of D >= 2 dimensions (circles in 2-D, "
+            f"spheres in 3-D); got D = {d}"
+        )
+    if centers.ndim not in (2, 3) or centers.shape[-1] != d:
+        raise ValueError(
+            f"{name}.centers: expected (K, D) or (B, K, D) with D = {d}, got shape "
+            f"{centers.shape}"
+        )
+    if radii.shape != centers.shape[:-1]:
+        raise ValueError(
+            f"{name}.radii: expected shape {centers.shape[:-1]} (one radius per center), "
+            f"got {radii.shape}"
+        )
+    if centers.ndim == 3 and centers.shape[0] != b:
+        raise ValueError(
+            f"{name}.centers: {centers.shape[0]} rows of obstacles for B = {b} queries; "
+            "give (B, K, D) or one shared (K, D)"
+        )
+    if centers.shape[-2] < 1:
+        raise ValueError(f"{name}: need at least one obstacle (K >= 1), got K = 0")
+    v.require_finite(f"{name}.centers", centers)
+    v.require_finite(f"{name}.radii", radii)
+    if (radii < 0).any():
+        idx = v.first_index(radii < 0)
+        raise ValueError(f"{name}.radii: must be >= 0; radii{list(idx)} = {radii[idx]}")
+    k = centers.shape[-2]
+    return Spheres(np.broadcast_to(centers, (b, k, d)), np.broadcast_to(radii, (b, k)))
+
+
+def _sample_distances(x: Array, centers: Array) -> Array:
+    return jnp.linalg.norm(x[:, None, :, :] - centers[:, :, None, :], axis=-1)
+
+
+def _segment_distances(x: Array, centers: Array) -> Array:
+    p = x[:, None, :-1, :] - centers[:, :, None, :]  # (B, K, T-1, D) segment starts
+    e = (x[:, 1:, :] - x[:, :-1, :])[:, None]  # (B, 1, T-1, D) segment directions
+    ee = jnp.sum(e * e, axis=-1)
+    safe = jnp.where(ee > 0, ee, 1.0)
+    s = jnp.clip(-jnp.sum(p * e, axis=-1) / safe, 0.0, 1.0)
+    s = jnp.where(ee > 0, s, 0.0)
+    return jnp.linalg.norm(p + s[..., None] * e, axis=-1)
+
+
+@jax.jit
+def sample_distances(x: Array, centers: Array) -> Array:
+    """Distance of every sample to every obstacle center.
+
+    Args:
+        x: ``(B, T, D)`` trajectories.
+        centers: ``(B, K, D)``.
+
+    Returns:
+        ``(B, K, T)``: ``|x[b, t] - centers[b, k]|``, in units of x.
+    """
+    return _sample_distances(x, centers)
+
+
+@jax.jit
+def segment_distances(x: Array, centers: Array) -> Array:
+    """Distance of every segment ``[x_t, x_{t+1}]`` to every obstacle center.
+
+    The closest point of the segment is ``x_t + s (x_{t+1} - x_t)`` with
+    ``s = clip(-(x_t - c) . (x_{t+1} - x_t) / |x_{t+1} - x_t|^2, 0, 1)`` (``s = 0`` for a
+    segment of length 0).
+
+    Args:
+        x: ``(B, T, D)`` trajectories.
+        centers: ``(B, K, D)``.
+
+    Returns:
+        ``(B, K, T - 1)`` in units of x; segment ``t`` joins samples ``t`` and ``t + 1``.
+    """
+    return _segment_distances(x, centers)
+
+
+def _clearance(x: Array, centers: Array, radii: Array) -> Array:
+    samples = jnp.min(_sample_distances(x, centers) - radii[..., None], axis=-1)
+    segments = jnp.min(_segment_distances(x, centers) - radii[..., None], axis=-1)
+    return jnp.min(jnp.minimum(samples, segments), axis=-1)
+
+
+@jax.jit
+def clearance(x: Array, centers: Array, radii: Array) -> Array:
+    """Smallest distance to an obstacle's surface over all samples and segments.
+
+    Args:
+        x: ``(B, T, D)``.
+        centers: ``(B, K, D)``.
+        radii: ``(B, K)``.
+
+    Returns:
+        ``(B,)``: ``min_{k, t} (distance - radius)`` over samples and segments, in units
+        of x; ``>= 0`` means the whole polyline through the samples is collision-free.
+    """
+    return _clearance(x, centers, radii)
+
+
+__all__ = ["Spheres", "check_spheres", "clearance", "sample_distances", "segment_distances"]
