@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mtm_jax.atomic import write_bytes_atomic
 from mtm_jax.config import ConfigError, Node, load_yaml
 
 
@@ -285,16 +286,6 @@ def _perturbation(cfg: AdaptConfig):
 
 # --------------------------------------------------------------------------- outputs
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _csv_bytes(rows: list[dict]) -> bytes:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
@@ -394,7 +385,7 @@ def _save(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     _pyplot().close(fig)
-    _atomic_write(path, buf.getvalue())
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def obstacle_figure(cfg, r, path: Path) -> None:
@@ -485,7 +476,7 @@ def run(config_path: str, out_dir: str | None = None) -> Path:
         r = _obstacles(cfg) if cfg.experiment == "obstacles" else _perturbation(cfg)
         buf = io.BytesIO()
         np.savez_compressed(buf, **r)
-        _atomic_write(part, buf.getvalue())
+        write_bytes_atomic(part, buf.getvalue())
     if cfg.experiment == "obstacles":
         rows, summary = _obstacle_rows(cfg, r)
         figure = out / "fig6a.png"
@@ -496,12 +487,12 @@ def run(config_path: str, out_dir: str | None = None) -> Path:
         figure = out / "fig6b.png"
         if cfg.figure_shapes:
             perturbation_figure(cfg, r, figure)
-    _atomic_write(out / "results.csv", _csv_bytes(rows))
+    write_bytes_atomic(out / "results.csv", _csv_bytes(rows))
     summary |= {"name": cfg.name, "experiment": cfg.experiment, "T": cfg.resample,
                 "config": {k: v for k, v in asdict(cfg).items()}, "versions": _versions(),
                 "wall_seconds": time.perf_counter() - t0,
                 "figure": figure.name if cfg.figure_shapes else None}
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=list).encode())
+    write_bytes_atomic(out / "summary.json", json.dumps(summary, indent=2, default=list).encode())
     print(f"{cfg.name}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return out
 

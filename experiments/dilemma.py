@@ -45,6 +45,7 @@ from typing import Callable
 
 import numpy as np
 
+from mtm_jax.atomic import write_bytes_atomic
 from mtm_jax.config import ConfigError, Node, load_yaml
 
 _SCALINGS = ("goal", "none")
@@ -341,17 +342,6 @@ def _shape_rows(cfg: DilemmaConfig, shape: str) -> list[dict]:
 
 # --------------------------------------------------------------------------- files
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _csv_bytes(rows: list[dict]) -> bytes:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
@@ -557,7 +547,7 @@ def _save_fig(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     _pyplot().close(fig)
-    _atomic_write(path, buf.getvalue())
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def pareto_plot(table, cfg: DilemmaConfig, path: Path) -> None:
@@ -676,24 +666,24 @@ def run(config_path: str, out_dir: str | None = None, *,
             rows += _read_csv(part)
             continue
         shape_rows = _shape_rows(cfg, shape)
-        _atomic_write(part, _csv_bytes(shape_rows))
+        write_bytes_atomic(part, _csv_bytes(shape_rows))
         rows += shape_rows
         computed += 1
     t_compute = time.perf_counter() - t0
-    _atomic_write(out / "results.csv", _csv_bytes(rows))
+    write_bytes_atomic(out / "results.csv", _csv_bytes(rows))
     table, n_common, n_total = summarize(rows, cfg)
     pareto_plot(table, cfg, out / "pareto.png")
     if cfg.overlay_shapes:
         overlay_plot(cfg, out / "overlay.png")
     seconds = time.perf_counter() - t0
-    _atomic_write(out / "summary.md",
+    write_bytes_atomic(out / "summary.md",
                   summary_markdown(table, n_common, n_total, cfg, seconds,
                                    len(cfg.shapes) - computed).encode())
     info = {"config": dataclasses.asdict(cfg), "hash": digest, "seconds_total": seconds,
             "seconds_shapes": t_compute, "shapes_computed": computed,
             "shapes_resumed": len(cfg.shapes) - computed, "queries": n_total,
             "queries_in_summary": n_common, "versions": _versions()}
-    _atomic_write(out / "run.json", (json.dumps(info, indent=2) + "\n").encode())
+    write_bytes_atomic(out / "run.json", (json.dumps(info, indent=2) + "\n").encode())
     return out
 
 

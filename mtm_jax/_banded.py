@@ -136,7 +136,6 @@ def masked_second_difference_lstsq(free: Array, rhs: Array) -> Array:
     Returns:
         ``(T, N)`` the solution, exactly 0 at pinned samples.
     """
-    t = free.shape[0]
     fr = free.astype(rhs.dtype)
     zpad = jnp.zeros((2,) + fr.shape[1:], rhs.dtype)
     # Cost row j = k + 1 enters at column k; it exists for k = 0 .. T-3.

@@ -9,11 +9,12 @@ crosses (as in Fig. 2). matplotlib runs with the non-interactive Agg backend.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+
+from mtm_jax.atomic import write_atomic
 
 DEMO_COLOR = "tab:blue"
 REPRO_COLOR = "tab:red"
@@ -86,17 +87,10 @@ def _draw_series(ax, p: ShapePanel, dim: int) -> None:
 
 
 def _save(fig, path: Path) -> Path:
-    plt = _pyplot()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.png")
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=110))
     finally:
-        plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return path
+        _pyplot().close(fig)
 
 
 def save_shape_figure(panel: ShapePanel, path) -> Path:

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import platform
 import sys
 import time
@@ -56,6 +55,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from mtm_jax import data
+from mtm_jax.atomic import write_atomic
 from mtm_jax.config import (
     BandBounds,
     BoxBounds,
@@ -407,22 +407,9 @@ def _metrics(pending, n_real: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _atomic_write(path: Path, write: Callable) -> None:
-    """``write(binary file)`` into a temporary file beside ``path``, then rename it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _write_json(path: Path, obj) -> None:
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n"
-    _atomic_write(path, lambda f: f.write(text.encode()))
+    write_atomic(path, lambda f: f.write(text.encode()))
 
 
 def _json_default(value):
@@ -457,7 +444,7 @@ def _chunk_is_done(path: Path, run_hash: str, k: int, a: int, b: int) -> bool:
 def _save_chunk(path: Path, run_hash: str, k: int, a: int, b: int, metrics: dict) -> None:
     arrays = dict(metrics, run_hash=np.asarray(run_hash), index=np.asarray(k),
                   start=np.asarray(a), stop=np.asarray(b))
-    _atomic_write(path, lambda f: np.savez(f, **arrays))
+    write_atomic(path, lambda f: np.savez(f, **arrays))
 
 
 def _load_chunk(path: Path, keys) -> dict[str, np.ndarray]:
@@ -520,7 +507,7 @@ def _assemble_run(run, cfg, out, qs, plan, write_trajectories, fig_spec):
             arrays = {"x": x, "starts": qs.starts[i], "goals": qs.goals[i],
                       "demos": qs.demos[i], "times": qs.times[i],
                       "demo_indices": qs.demo_ids[i]}
-            _atomic_write(out / "trajectories" / run.name / f"{shape}.npz",
+            write_atomic(out / "trajectories" / run.name / f"{shape}.npz",
                           lambda f, arrays=arrays: np.savez(f, **arrays))
         if fig_spec.enabled:
             bounds = None
@@ -655,7 +642,7 @@ def _write_table(path_stem: Path, columns: dict[str, np.ndarray], fmt: str) -> P
         else:
             table = pa.table({k: pa.array(v.tolist() if v.dtype == object else v) for k, v in columns.items()})
             path = path_stem.with_suffix(".parquet")
-            _atomic_write(path, lambda f: pq.write_table(table, f))
+            write_atomic(path, lambda f: pq.write_table(table, f))
             return path
     import csv
     import io
@@ -666,7 +653,7 @@ def _write_table(path_stem: Path, columns: dict[str, np.ndarray], fmt: str) -> P
     writer.writerow(list(columns))
     cols = [c.tolist() for c in columns.values()]
     writer.writerows(zip(*cols))
-    _atomic_write(path, lambda f: f.write(buf.getvalue().encode()))
+    write_atomic(path, lambda f: f.write(buf.getvalue().encode()))
     return path
 
 
