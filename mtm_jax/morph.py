@@ -32,7 +32,9 @@ class MorphResult(NamedTuple):
     Attributes:
         x: ``(B, T, D)`` float64 trajectories; ``x[:, 0] == starts`` and
             ``x[:, -1] == goals`` exactly.
-        cost: ``(B, D)`` the pattern cost J of eq. (2) of ``x`` (units of x^2 / sample^4).
+        cost: ``(B, D)`` the pattern cost J of eq. (2) of ``x`` (units of x^2 / sample^4);
+            exactly 0 where the closed form is the optimum (it has J = 0 in exact
+            arithmetic; ``x`` equals demo + ramp to within rounding).
         converged: ``(B, D)`` bool; False means ``x`` is not certified optimal: do not use
             it as if it were.
         kkt_residual: ``(B, D)`` scaled projected-gradient norm of ``x`` (see
@@ -66,12 +68,15 @@ def _closed_form(demos: Array, starts: Array, goals: Array) -> Array:
     off0 = starts - demos[..., 0, :]
     off1 = goals - demos[..., -1, :]
     base = demos + off0[:, None, :] + frac * (off1 - off0)[:, None, :]
-    return base.at[:, 0, :].set(starts).at[:, -1, :].set(goals)
+    # The endpoints exactly (base rounds to within an ulp of them); a select fuses into
+    # the same pass, where .at[].set would copy the array twice more.
+    idx = jnp.arange(t)[:, None]
+    return jnp.where(idx == 0, starts[:, None, :], jnp.where(idx == t - 1, goals[:, None, :], base))
 
 
-def _finish(demos, x, converged, kkt, iterations, lower, upper):
+def _finish(demos, x, converged, kkt, iterations, lower, upper, closed_form):
     cost_diff = second_difference(demos) - second_difference(x)
-    cost = jnp.sum(cost_diff * cost_diff, axis=-2)
+    cost = jnp.where(closed_form, 0.0, jnp.sum(cost_diff * cost_diff, axis=-2))
     viol = jnp.zeros(x.shape[::2], x.dtype)
     if lower is not None:
         viol = jnp.maximum(viol, jnp.max(lower - x, axis=-2))
@@ -86,9 +91,10 @@ def _morph_unbounded(demos, starts, goals):
     demos = jnp.broadcast_to(demos, (b,) + demos.shape[-2:])
     x = _closed_form(demos, starts, goals)
     zeros = jnp.zeros((b, d), demos.dtype)
-    return _finish(
-        demos, x, jnp.ones((b, d), bool), zeros, jnp.zeros((b, d), jnp.int32), None, None
-    )
+    # J of the closed form is exactly 0 (the ramp has no second differences); evaluating it
+    # on x would only measure rounding, at several times the cost of the solve itself.
+    return MorphResult(x, zeros, jnp.ones((b, d), bool), zeros, jnp.zeros((b, d), jnp.int32),
+                       zeros)
 
 
 def _offset_problem(demos, starts, goals, lower, upper):
@@ -148,14 +154,15 @@ def _solve_columns(problem: BoxQP, columns, solver, delta, converged, iterations
 
 
 @jax.jit
-def _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged, iterations):
+def _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged, iterations,
+                    trivial):
     b, d = starts.shape
     t = demos.shape[-2]
     demos = jnp.broadcast_to(demos, (b, t, d))
     lower = jnp.broadcast_to(lower, (b, t, d))
     upper = jnp.broadcast_to(upper, (b, t, d))
     x, kkt, conv, its = _assemble(base, delta, problem, lower, upper, converged, iterations)
-    return _finish(demos, x, conv, kkt, its, lower, upper)
+    return _finish(demos, x, conv, kkt, its, lower, upper, trivial.reshape(b, d))
 
 
 def _bucket(n_active: int, n: int) -> int:
@@ -193,7 +200,7 @@ def _solve_bounded(demos, starts, goals, lower, upper, solver) -> MorphResult:
             iterations = jnp.asarray(iterations).at[todo].add(out.iterations)
         todo = todo[~np.asarray(converged)[todo]]
     return _finish_bounded(demos, starts, base, problem, lower, upper, delta, converged,
-                           iterations)
+                           iterations, trivial)
 
 
 def _check_inputs(demos, starts, goals, lower, upper):
@@ -261,7 +268,7 @@ def _check_inputs(demos, starts, goals, lower, upper):
 
 
 def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact",
-                obstacles=None) -> MorphResult:
+                obstacles=None, device_arrays=False) -> MorphResult:
     """Morph demos to new starts and goals (Algorithm 1), all queries and dimensions at once.
 
     Args:
@@ -278,12 +285,16 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact",
         obstacles: ``None`` or :class:`mtm_jax.Spheres`: the trajectories then also avoid
             these obstacles (Algorithm 2, :func:`mtm_jax.avoid.morph_avoiding`; the result
             is an :class:`mtm_jax.AvoidResult`, whose first fields are these).
+        device_arrays: return JAX arrays on the device instead of numpy arrays (for
+            multi-device pipelines that keep results on their devices). They are float64:
+            compute with them under ``jax.enable_x64(True)``, or JAX silently drops them to
+            float32.
 
     Inputs of any real dtype are converted to float64, and the computation runs in float64
     (x64 is enabled for the call only).
 
     Returns:
-        :class:`MorphResult` with ``B`` leading.
+        :class:`MorphResult` of numpy arrays (float64, bool, int32) with ``B`` leading.
 
     Raises:
         ValueError / TypeError naming the argument: wrong shapes, ``T < 3``, non-finite
@@ -296,11 +307,17 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *, solver="exact",
         if obstacles is not None:
             from mtm_jax.avoid import morph_avoiding
 
-            return morph_avoiding(demos, starts, goals, lower, upper, obstacles=obstacles,
-                                  solver=solver)
-        if lo is None:
-            return _morph_unbounded(demos, starts, goals)
-        return _solve_bounded(demos, starts, goals, lo, hi, solver)
+            res = morph_avoiding(demos, starts, goals, lower, upper, obstacles=obstacles,
+                                 solver=solver)
+        elif lo is None:
+            res = _morph_unbounded(demos, starts, goals)
+        else:
+            res = _solve_bounded(demos, starts, goals, lo, hi, solver)
+        if device_arrays:
+            return res
+        # numpy out: a float64 JAX array silently computes in float32 in any later jnp
+        # operation (even res.x.mean()) once x64 is off again outside this call.
+        return type(res)(*(np.asarray(f) for f in res))
 
 
 def morph(demo, start, goal, lower=None, upper=None, *, solver="exact",
@@ -327,7 +344,7 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact",
     for name, arr in (("start", start), ("goal", goal)):
         if arr.shape != (demo.shape[1],):
             raise ValueError(f"{name}: expected ({demo.shape[1]},), got shape {arr.shape}")
-    add_b = lambda a: None if a is None else np.asarray(v.as_float64("bounds", a))[None]
-    res = morph_batch(demo, start[None], goal[None], add_b(lower), add_b(upper), solver=solver,
-                      obstacles=obstacles)
+    add_b = lambda name, a: None if a is None else v.as_float64(name, a)[None]
+    res = morph_batch(demo, start[None], goal[None], add_b("lower", lower),
+                      add_b("upper", upper), solver=solver, obstacles=obstacles)
     return type(res)(*(f[0] for f in res))

@@ -358,7 +358,7 @@ class ChunkSolver:
             with jax.default_device(device):
                 parts.append(mtm_jax.morph_batch(
                     demos[sl], starts[sl], goals[sl], part(lower, sl), part(upper, sl),
-                    solver=self.solver))
+                    solver=self.solver, device_arrays=True))
         with jax.enable_x64(True):
             fields = [
                 jax.make_array_from_single_device_arrays(

@@ -65,8 +65,20 @@ def test_integer_and_float32_inputs_become_float64():
     demo = np.arange(T * D, dtype=np.int32).reshape(T, D)
     res = mtm_jax.morph_batch(demo, np.zeros((1, D), np.float32), np.ones((1, D), np.int64))
     assert res.x.dtype == np.float64 and res.cost.dtype == np.float64
+    # numpy out, so that later arithmetic cannot silently drop to float32 (JAX without x64)
+    assert all(isinstance(f, np.ndarray) for f in res)
+    assert res.x.mean().dtype == np.float64
 
 
 def test_dissimilarity_shape_errors():
     with pytest.raises(ValueError, match="must share T and D"):
         mtm_jax.dissimilarity(np.zeros((5, 2)), np.zeros((6, 2)))
+
+
+def test_device_arrays_option_keeps_float64_jax_arrays():
+    import jax
+
+    res = mtm_jax.morph_batch(np.zeros((T, D)), np.zeros((2, D)), np.ones((2, D)),
+                              lower=-1.0, upper=2.0, device_arrays=True)
+    assert all(isinstance(f, jax.Array) for f in res)
+    assert res.x.dtype == np.float64
