@@ -53,3 +53,26 @@ def broadcast_bound(name: str, value, shape: tuple[int, int, int]) -> np.ndarray
 
 def index_str(idx: tuple[int, ...]) -> str:
     return "(query, sample, dim) = (" + ", ".join(map(str, idx)) + ")"
+
+
+def demos_for(demos, b: int, t: int, d: int) -> np.ndarray:
+    """``demos`` as float64 ``(B, T, D)`` (one ``(T, D)`` demo broadcast), finite."""
+    arr = as_float64("demos", demos)
+    if arr.shape not in ((t, d), (b, t, d)):
+        raise ValueError(f"demos: expected (B, T, D) = {(b, t, d)} or one (T, D) = {(t, d)}, "
+                         f"got shape {arr.shape}")
+    require_finite("demos", arr)
+    return np.broadcast_to(arr, (b, t, d))
+
+
+def starts_goals(starts, goals) -> tuple[np.ndarray, np.ndarray]:
+    """``starts`` and ``goals`` as finite float64 ``(B, D)`` arrays of the same shape."""
+    s = as_float64("starts", starts)
+    g = as_float64("goals", goals)
+    if s.ndim != 2:
+        raise ValueError(f"starts: expected (B, D), got shape {s.shape}")
+    if g.shape != s.shape:
+        raise ValueError(f"goals: expected {s.shape} like starts, got shape {g.shape}")
+    require_finite("starts", s)
+    require_finite("goals", g)
+    return s, g

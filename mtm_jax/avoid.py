@@ -518,12 +518,7 @@ def _prepare(x, demos, obstacles, lower, upper):
     if t < 3 or b < 1:
         raise ValueError(f"x: need B >= 1 queries and T >= 3 samples, got shape {x.shape}")
     v.require_finite("x", x)
-    demos = v.as_float64("demos", demos)
-    if demos.shape not in ((t, d), (b, t, d)):
-        raise ValueError(f"demos: expected (B, T, D) = {(b, t, d)} or one (T, D) = {(t, d)}, "
-                         f"got shape {demos.shape}")
-    v.require_finite("demos", demos)
-    demos = np.broadcast_to(demos, (b, t, d))
+    demos = v.demos_for(demos, b, t, d)
     spheres = check_spheres(obstacles, b, d)
     lo, hi = _bounds_arrays(lower, upper, (b, t, d))
     return x, demos, spheres, lo, hi

@@ -151,11 +151,7 @@ def replan_batch(demos, executed, t_switch, new_goals, lower=None, upper=None,
     if t < 4:
         raise ValueError(f"executed: need T >= 4 samples to re-plan, got shape {executed.shape}")
     v.require_finite("executed", executed)
-    demos = v.as_float64("demos", demos)
-    if demos.shape not in ((t, d), (b, t, d)):
-        raise ValueError(f"demos: expected (B, T, D) = {(b, t, d)} or one (T, D) = {(t, d)}, "
-                         f"got shape {demos.shape}")
-    v.require_finite("demos", demos)
+    demos = v.demos_for(demos, b, t, d)
     goals = v.as_float64("new_goals", new_goals)
     if goals.shape != (b, d):
         raise ValueError(f"new_goals: expected ({b}, {d}), got shape {goals.shape}")

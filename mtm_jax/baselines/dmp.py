@@ -306,14 +306,7 @@ class DMP:
         Returns:
             ``(B, n_samples, D)`` float64 numpy positions; sample 0 is the start.
         """
-        s = v.as_float64("starts", starts)
-        g = v.as_float64("goals", goals)
-        if s.ndim != 2:
-            raise ValueError(f"starts: expected (B, D), got shape {s.shape}")
-        if g.shape != s.shape:
-            raise ValueError(f"goals: expected {s.shape} like starts, got shape {g.shape}")
-        v.require_finite("starts", s)
-        v.require_finite("goals", g)
+        s, g = v.starts_goals(starts, goals)
         b, d = s.shape
         w_dims = np.shape(weights.weights)
         batched = len(w_dims) == 3

@@ -96,12 +96,7 @@ class LTE:
             at, the requested start and goal.
         """
         d_arr = v.as_float64("demos", demos)
-        s = v.as_float64("starts", starts)
-        g = v.as_float64("goals", goals)
-        if s.ndim != 2:
-            raise ValueError(f"starts: expected (B, D), got shape {s.shape}")
-        if g.shape != s.shape:
-            raise ValueError(f"goals: expected {s.shape} like starts, got shape {g.shape}")
+        s, g = v.starts_goals(starts, goals)
         b, d = s.shape
         if d_arr.ndim == 2:
             d_arr = np.broadcast_to(d_arr, (b,) + d_arr.shape)
