@@ -183,12 +183,12 @@ def _solve_bounded(demos, starts, goals, lower, upper, solver) -> MorphResult:
     # size by repeating one of them) instead of running every lane. A solver with several
     # passes gets the problems each pass left uncertified.
     todo = np.flatnonzero(~np.asarray(trivial))
-    for k, current in enumerate(solver.passes() if hasattr(solver, "passes") else (solver,)):
+    for current in solver.passes() if hasattr(solver, "passes") else (solver,):
         if todo.size == 0:
             break
         size = _bucket(todo.size, n)
         if current.jittable:
-            columns = np.full(max(size, 1), todo[0])
+            columns = np.full(size, todo[0])
             columns[: todo.size] = todo
             delta, converged, iterations = _solve_columns(
                 problem, jnp.asarray(columns), current, delta, converged, iterations

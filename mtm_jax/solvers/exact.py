@@ -1,14 +1,21 @@
-"""The exact MTM solver: banded primal-dual interior point, then an exact active-set finish.
+"""The exact MTM solver: an active-set pass from the closed form, a banded primal-dual
+interior point where that pass does not certify the optimum, and an exact face solve.
 
 Why this method (measurements in issue #2): the box QP's Hessian ``D2^T D2`` is
 pentadiagonal with condition number ~T^4 (1e11 at T = 1000), which stalls first-order and
-quasi-Newton methods (the paper's L-BFGS-B) and generic QP solvers. A Mehrotra
-predictor-corrector interior point needs a number of Newton steps that does not grow with
-T, and each Newton system ``(D2^T D2 + Sigma) dx = r`` is pentadiagonal: one O(T) banded
-Cholesky. The interior point only has to identify the active set; the answer is then the
-exact minimizer on that face, computed by Givens QR of ``D2`` itself (error ~T^2 times the
-rounding unit, not T^4), and certified by the KKT conditions. A primal-dual active-set loop
-repairs any sample the interior point misclassified.
+quasi-Newton methods (the paper's L-BFGS-B) and generic QP solvers.
+
+- Every answer is the exact minimizer on a face (the pinned samples at their bounds),
+  computed by Givens QR of ``D2`` itself (error ~T^2 times the rounding unit, not the T^4
+  of the normal equations), and certified by the KKT conditions: free samples inside their
+  bounds, multipliers of pinned samples of the right sign.
+- Most MTM problems touch their bounds at a few places, so starting from the closed form
+  and pinning the local peaks of the violation reaches the optimal face in a few QR solves
+  (``method="active_set"``).
+- Otherwise a Mehrotra predictor-corrector interior point, whose iteration count does not
+  grow with T and whose Newton systems ``(D2^T D2 + Sigma) dx = r`` are one O(T) banded
+  Cholesky each, identifies the face; the same face solve and a primal-dual active-set
+  repair finish it (``method="interior_point"``).
 """
 
 from __future__ import annotations
