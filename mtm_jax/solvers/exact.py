@@ -104,7 +104,9 @@ class Exact:
             ``cold_steps`` solves: fast, certifies most problems, may end unconverged), or
             ``"auto"`` (the active-set pass, then the interior point where it did not
             certify the optimum).
-        cold_steps: limit of the active-set pass.
+        cold_steps: limit of the active-set pass's search (normal-equation face solves).
+        certify_steps: limit of its exact (QR) face solves that follow the search; 1 when
+            the search found the optimal face.
     """
 
     max_ipm_iterations: int = 60
@@ -113,7 +115,8 @@ class Exact:
     multiplier_tol: float = 1e-12
     block_size: int | None = None
     method: str = "auto"
-    cold_steps: int = 8
+    cold_steps: int = 16
+    certify_steps: int = 3
 
     name = "exact"
     jittable = True
@@ -180,9 +183,13 @@ class Exact:
             # From the closed form, pin the violation peaks until the face is optimal: a few
             # QR solves where the bounds touch the trajectory at a few places (most
             # problems); the interior point is the fallback for the rest.
-            face = self._active_set_finish(problem, fixed, has_lo, has_hi, none, none,
-                                           trivial, self.cold_steps)
-            out = SolveOutput(face.delta, face.done, face.steps)
+            # The search runs on the normal equations (a third of the cost of a QR face
+            # solve); its last face is then solved exactly and certified.
+            search = self._active_set_finish(problem, fixed, has_lo, has_hi, none, none,
+                                             trivial, self.cold_steps, exact=False)
+            face = self._active_set_finish(problem, fixed, has_lo, has_hi, search.at_lower,
+                                           search.at_upper, trivial, self.certify_steps)
+            out = SolveOutput(face.delta, face.done, search.steps + face.steps)
             if self.method == "auto":
                 def fallback(cold: SolveOutput) -> SolveOutput:
                     warm = interior_point()
@@ -273,15 +280,23 @@ class Exact:
         return lax.while_loop(cond, body, state)
 
     def _active_set_finish(self, problem, fixed, has_lo, has_hi, at_lower, at_upper,
-                           trivial, max_steps) -> _FaceState:
+                           trivial, max_steps, exact=True) -> _FaceState:
+        """Primal-dual active set from the given pins. ``exact=False`` solves each face by
+        the (cheaper, less accurate) normal equations: only for a search whose final face
+        is then solved and certified with ``exact=True``."""
         lo, hi, scale = problem.lower, problem.upper, problem.scale
         gtol = self.multiplier_tol * scale[None, :]
 
         def face_solve(at_lower, at_upper):
             pinned = fixed | at_lower | at_upper
             value = jnp.where(at_upper, hi, jnp.where(pinned, lo, 0.0))
-            rhs = -(value[:-2] - 2.0 * value[1:-1] + value[2:])
-            y = masked_second_difference_lstsq(~pinned, rhs)
+            if exact:
+                rhs = -(value[:-2] - 2.0 * value[1:-1] + value[2:])
+                y = masked_second_difference_lstsq(~pinned, rhs)
+            else:
+                factor, z = penta_cholesky(*_penta_bands(pinned, lo.dtype),
+                                           jnp.where(pinned, 0.0, -normal_product(value)))
+                y = penta_back_solve(factor, z)
             return jnp.where(pinned, value, y)
 
         def update(delta, at_lower, at_upper):
