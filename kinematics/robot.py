@@ -234,8 +234,12 @@ class Robot:
                 or ``T = 0`` gives an empty result of that shape.
             q0: ``(n,)`` / ``(B, n)`` start configurations within limits (sample 0 is solved
                 from ``q0``), or ``None`` for the branch search above.
-            mask, restarts, seed, **options: as in :meth:`ik` (``restarts`` only matters when no
+            mask, restarts, **options: as in :meth:`ik` (``restarts`` only matters when no
                 random start solves sample 0: it then goes through :meth:`ik` with restarts).
+            seed: of the random starts of the branch search: an int (one random stream for
+                the whole batch), or ``B`` ints, one stream per trajectory, so that each
+                trajectory gets the branch it gets when solved alone with its seed, whatever
+                else is in the batch (and the batch costs about one call, not ``B``).
         Returns:
             :class:`~kinematics.TrajectoryIKResult` with fields of shape ``(B, T, ...)``
             (``(T, ...)`` for one trajectory) and the per-trajectory ``start``, ``branch``,
@@ -252,6 +256,7 @@ class Robot:
                              f"{targets.shape}")
         B, T = targets.shape[:2]
         cfg = self._config(mask, options)
+        seed = _check_seed(seed, B)
         backward = np.zeros(B, dtype=bool)
         branch = np.full(B, -1, np.int32)
         branches = np.zeros(B, np.int32)
@@ -272,7 +277,8 @@ class Robot:
             if redo.size and T > _SCREEN_SAMPLES:
                 # The branches were compared on a coarser path: compare them again on the
                 # whole one where the choice left failures.
-                again = self._choose_branches(targets[redo], cfg, restarts, seed, T)
+                again = self._choose_branches(targets[redo], cfg, restarts,
+                                              seed if np.ndim(seed) == 0 else seed[redo], T)
                 out = self._follow(cfg, targets[redo], again[0], again[3])
                 better = out.success.sum(axis=1) > res.success[redo].sum(axis=1)
                 take = redo[better]
@@ -299,7 +305,7 @@ class Robot:
         return IKResult(*(np.where(backward.reshape((B,) + (1,) * (f.ndim - 1)), f[:, ::-1], f)
                           for f in res))
 
-    def _choose_branches(self, targets: np.ndarray, cfg: IKConfig, restarts: int, seed: int,
+    def _choose_branches(self, targets: np.ndarray, cfg: IKConfig, restarts: int, seed,
                          samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(start (B, n), branch (B,), branches (B,), backward (B,))`` for trajectories
         ``(B, T, 4, 4)`` without ``q0``: the branch search of :meth:`ik_trajectory` (see
@@ -307,9 +313,9 @@ class Robot:
         sample 0 solves everywhere, also backwards from sample T - 1 (``backward`` where that
         one was kept; ``start`` is then the configuration sample T - 1 is solved from). The
         rollouts are compared on at most ``samples`` samples, evenly spaced, both ends
-        included."""
+        included. ``seed``: an int or ``(B,)`` ints (see :class:`_Streams`)."""
         B, T = targets.shape[:2]
-        rng = np.random.default_rng(seed)
+        rng = _Streams(seed, B)
         screen = targets[:, np.unique(np.linspace(0, T - 1, min(T, samples)).round()
                                       .astype(int))]
         start, solved, branch, found = self._branch_search(screen, cfg, restarts, rng)
@@ -317,7 +323,7 @@ class Robot:
         todo = np.flatnonzero(solved < screen.shape[1])
         if todo.size and T > 1:
             back_start, back_solved, back_branch, back_found = self._branch_search(
-                screen[todo, ::-1], cfg, restarts, rng)
+                screen[todo, ::-1], cfg, restarts, rng.subset(todo))
             better = back_solved > solved[todo]
             take = todo[better]
             start[take] = back_start[better]
@@ -327,7 +333,7 @@ class Robot:
         return start, branch.astype(np.int32), found.astype(np.int32), backward
 
     def _branch_search(self, targets: np.ndarray, cfg: IKConfig, restarts: int,
-                       rng: np.random.Generator):
+                       rng: "_Streams"):
         """Roll out the distinct solutions of sample 0 of ``targets`` ``(B, T, 4, 4)``; returns
         ``(start (B, n), solved (B,), branch (B,), found (B,))`` of the best rollout per
         trajectory: its start (shifted by whole turns into the limits), its number of samples
@@ -336,16 +342,17 @@ class Robot:
         n = self.dof
         owner = np.repeat(np.arange(B), _FIRST_STARTS)
         first = self._run(self._solver(cfg), targets[owner, 0],
-                          self.random_configurations(owner.size, rng))
+                          rng.configurations(self, B, _FIRST_STARTS))
         q = first.q.reshape(B, _FIRST_STARTS, n).copy()
         ok = first.success.reshape(B, _FIRST_STARTS).copy()
         unsolved = np.flatnonzero(~ok.any(axis=1))
         if unsolved.size:
             # No random start solved sample 0: restarts, and the best attempt either way.
-            fallback = self.ik(targets[unsolved, 0], mask=cfg.mask, restarts=restarts,
-                               seed=int(rng.integers(2**31)),
-                               **{k: v for k, v in cfg._asdict().items() if k != "mask"})
-            q[unsolved, 0] = fallback.q
+            options = {k: v for k, v in cfg._asdict().items() if k != "mask"}
+            for rows, sub_seed in rng.seeds(unsolved):
+                fallback = self.ik(targets[rows, 0], mask=cfg.mask, restarts=restarts,
+                                   seed=sub_seed, **options)
+                q[rows, 0] = fallback.q
             ok[unsolved, 0] = True
         cand, found = distinct_solutions(q, ok, self._multi_turn, _BRANCHES)
         # Roll out only the distinct candidates: rows (b, k) for k < found[b], with few
@@ -471,6 +478,51 @@ class Robot:
                                  f"[{self.lower[j]:.6g}, {self.upper[j]:.6g}] of joint "
                                  f"{self.joint_names[j]!r}")
         return arr
+
+
+class _Streams:
+    """The random streams of a branch search over ``B`` trajectories: one generator shared by
+    all (an int seed: draws in batch order) or one per trajectory (``B`` seeds: each
+    trajectory draws what it would draw alone)."""
+
+    def __init__(self, seed, count: int, _rows=None):
+        if _rows is not None:
+            self.shared, self.rows = None, _rows
+        elif seed is None or np.ndim(seed) == 0:
+            self.shared, self.rows = np.random.default_rng(seed), None
+        else:
+            self.shared, self.rows = None, [np.random.default_rng(int(s)) for s in seed]
+
+    def subset(self, idx: np.ndarray) -> "_Streams":
+        if self.shared is not None:
+            return self
+        return _Streams(None, len(idx), _rows=[self.rows[i] for i in idx])
+
+    def configurations(self, robot: "Robot", count: int, per_row: int) -> np.ndarray:
+        """``(count * per_row, n)`` random joint vectors, ``per_row`` consecutive ones per
+        trajectory (``count`` trajectories: all of a per-trajectory set)."""
+        if self.shared is not None:
+            return robot.random_configurations(count * per_row, self.shared)
+        if len(self.rows) != count:
+            raise ValueError(f"{count} trajectories, {len(self.rows)} random streams")
+        return np.concatenate([robot.random_configurations(per_row, g) for g in self.rows])
+
+    def seeds(self, idx: np.ndarray):
+        """``[(rows, seed)]``: seeds for follow-up solves of the trajectories ``idx`` (all
+        together from the shared stream, else one per trajectory from its own)."""
+        if self.shared is not None:
+            return [(idx, int(self.shared.integers(2**31)))]
+        return [(idx[k:k + 1], int(self.rows[i].integers(2**31))) for k, i in enumerate(idx)]
+
+
+def _check_seed(seed, count: int):
+    if seed is None or np.ndim(seed) == 0:
+        return seed  # one shared stream (whatever np.random.default_rng takes)
+    arr = np.asarray(seed)
+    if arr.shape != (count,) or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"seed must be an int or {count} ints (one per trajectory), got "
+                         f"shape {arr.shape} of dtype {arr.dtype}")
+    return arr
 
 
 def _chunked(solve, targets: np.ndarray, q0: np.ndarray, size: int, dof: int) -> IKResult:

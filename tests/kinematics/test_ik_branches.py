@@ -97,6 +97,23 @@ def test_a_path_from_a_singularity(katana):
     assert np.all(dq <= _largest_step_allowed(katana, res.q, poses, "position+axis", 4))
 
 
+def test_per_trajectory_seeds_give_each_trajectory_its_own_answer(katana):
+    """With one seed per trajectory, a batch gives every trajectory what solving it alone with
+    that seed gives (its random starts do not depend on its place in the batch); one shared
+    seed draws in batch order, so there the answer of a row depends on the rows before it."""
+    q_true = _joint_lines(katana, 5, 30, np.random.default_rng(7))
+    poses = dh_fk("katana", q_true)
+    seeds = np.array([4, 4, 9, 0, 4])
+    batch = katana.ik_trajectory(poses, mask="position+axis", seed=seeds)
+    for b in range(5):
+        alone = katana.ik_trajectory(poses[b], mask="position+axis", seed=int(seeds[b]))
+        np.testing.assert_allclose(batch.q[b], alone.q, atol=1e-12)
+        np.testing.assert_array_equal(batch.start[b], alone.start)
+        assert (batch.branch[b], batch.branches[b]) == (alone.branch, alone.branches)
+    with pytest.raises(ValueError, match="seed must be an int or 5 ints"):
+        katana.ik_trajectory(poses, mask="position+axis", seed=[1, 2])
+
+
 def test_single_trajectory_and_given_start_records(ur5e):
     q_true = _joint_lines(ur5e, 1, 40, np.random.default_rng(5))[0]
     poses = ur5e.fk(q_true)
