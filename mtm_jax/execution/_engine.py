@@ -1,12 +1,34 @@
 """The online loop of Algorithm 4 (lines 9-21) for a batch of executions.
 
-All executions advance together in *chunks* of simulation steps: a chunk ends at the next
-supervisor tick (every ``monitor_period``), at the next event of any execution, or when an
-execution finishes. Per chunk, for every active execution at once: the phase over the chunk
-(closed form, :mod:`.phase`), the reference and the PD set-points at every step (vectorized,
-:mod:`.reference`), one ``mujoco.rollout`` call for the chunk, and the log rows. Between
-chunks, in Python: the events due now (re-plan, IK, splice, re-time; hold and push switches)
-and the phase-stopping target from the latest tracking error.
+Every execution keeps its own clock, and its supervisor acts at its own *boundaries*: every
+``monitor_period`` (a *tick*: the phase-stopping target is updated from the latest TCP
+tracking error), at each of its events, and when it ends. Between two boundaries the phase
+rate target is constant, so the phase over the stretch (closed form, :mod:`.phase`), the
+reference and the PD set-points of every step (vectorized, :mod:`.reference`) are computed at
+once and the physics runs in one ``mujoco.rollout`` call. What an execution does depends only
+on its own inputs, never on what else is in the batch (``execute_batch`` gives each execution
+what :func:`~mtm_jax.execution.execute` gives it alone).
+
+An execution advances in one of two ways, with the same result:
+
+- *ticking*, one tick at a time, while the target may change at the next tick: the tracking
+  error was above the phase-stopping threshold ``stop_free`` at the last boundary, or the TCP
+  is held or pushed;
+- *free* otherwise: if the error stays below the threshold at every tick, the target there is
+  the nominal rate, the one it runs with now, so the execution runs on to its next event (at
+  most :data:`FREE_STEPS` steps) in one chunk. The errors at the ticks inside are checked
+  afterwards; at the first tick whose error is above the threshold the chunk is cut (the
+  steps after it are dropped and simulated again, ticking).
+
+Per round, the ticking executions go in one ``mujoco.rollout`` call and the free ones in
+another (each call runs its executions for the longest of their chunks; the shorter ones keep
+only their own steps).
+
+Re-plans (Algorithm 4 lines 10-18: a :class:`GoalMove` or :class:`ObstacleAppears`) are solved
+together: an execution at a re-plan waits (the others keep going) until
+:data:`REPLAN_BATCH` wait or none can advance; then one continuous re-plan
+(:func:`mtm_jax.replan_batch`) and one IK call (:meth:`kinematics.Robot.ik_trajectory`) serve
+all of them. Holds and pushes are switched at once.
 """
 
 from __future__ import annotations
@@ -21,6 +43,16 @@ from mtm_jax.execution import _planning, phase as ph, reference as rf
 from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears, Push
 from mtm_jax.execution.model import CONTROL_SPEC, SimRobot
 
+FREE_STEPS = 250
+"""The longest chunk of a free execution (bounds the memory of a round and what a cut
+re-simulates)."""
+
+REPLAN_BATCH = 16
+"""Re-plans solved together: kinematics rolls out up to 16 trajectories per compiled call at
+about the cost of one."""
+
+_FK_BLOCKS = (512, 8192)  # fixed row counts of the reference's forward kinematics (compiled once)
+
 
 @dataclass
 class Query:
@@ -34,7 +66,7 @@ class Query:
     goal: np.ndarray  # (4, 4)
     duration: float
     ease: float  # samples eased at each end (phase.warp's delta)
-    events: list  # [(step, order, kind, event)] sorted
+    events: list  # [(step, order, kind, event, data)] sorted
     spheres: object = None  # mtm_jax.Spheres known so far (None: none)
     # filled by the loop
     plan_initial: np.ndarray = None
@@ -89,15 +121,17 @@ def schedule(events, timestep: float, goal_tasks) -> list:
 
 
 class _Batch:
-    """Stacked per-execution arrays of the loop."""
+    """Stacked per-execution arrays of the loop (row ``i``: execution ``i``)."""
 
     def __init__(self, sim: SimRobot, queries: list[Query], cfg: Settings):
         self.sim, self.queries, self.cfg = sim, queries, cfg
-        b = len(queries)
-        j = sim.dof
+        b, j = len(queries), sim.dof
         t = queries[0].plan.shape[0]
         self.T = t
-        h = sim.timestep
+        self.h = h = sim.timestep
+        self.tick = max(1, int(round(cfg.monitor_period / h)))
+        self.settle = int(round(cfg.settle / h))
+        self.omega = 1.0 / cfg.phase_time_constant
         self.refs = [rf.interpolate(q.joints) for q in queries]
         n_replans = max((sum(e[2] in ("goal_move", "obstacle") for e in q.events)
                          for q in queries), default=0)
@@ -105,27 +139,34 @@ class _Batch:
         self.ease = np.array([q.ease for q in queries])
         self.length = t - 1 + 2.0 * self.ease  # phase range [0, L]
         self.rate_nominal = np.array([L / q.duration for L, q in zip(self.length, queries)])
-        self.phase = ph.PhaseState(np.zeros(b), self.rate_nominal.copy(), np.zeros(b))
+        # The phase s, its rate and acceleration at each execution's own step.
+        self.s, self.rate, self.accel = np.zeros(b), self.rate_nominal.copy(), np.zeros(b)
+        self.target = self.rate_nominal.copy()  # the phase rate target since the last boundary
+        self.retarget = np.ones(b, dtype=bool)  # at a boundary: the target is due
         self.state = np.stack([sim.state_at_rest(q.joints[0]) for q in queries])
+        self.step = np.zeros(b, dtype=np.int64)
         self.holds = np.zeros(b, dtype=np.int64)  # active holds (counts: they may overlap)
         self.anchor = np.zeros((b, 3))
         self.force = np.zeros((b, 3))
-        self.error = np.zeros(b)  # latest TCP tracking error (m)
+        self.error = np.zeros(b)  # TCP tracking error (m) at the last boundary
         self.arm_phase = np.zeros(b)  # phase of the plan's point nearest the actual TCP
         self.sample = np.zeros(b)  # sigma: the phase in plan samples (phase.warp)
         self.last_qd_ref = np.zeros((b, j))  # reference velocity at the current time
-        self.next_event = np.zeros(b, dtype=np.int64)
+        self.next_event = np.zeros(b, dtype=np.int64)  # index into the query's events
+        self.next_step = np.array([q.events[0][0] if q.events else _NEVER for q in queries],
+                                  dtype=np.int64)
         self.pending_jump: list[list[int]] = [[] for _ in range(b)]
-        self.scratch = mujoco.MjData(sim.model)
+        self.waiting: dict[int, tuple] = {}  # execution -> its re-plan due now
+        self.done = np.full(b, -1, dtype=np.int64)  # step at which the phase reached its end
         for q in queries:
             q.plan_initial = q.plan.copy()
             q.initial_ik_failures = int(np.sum(~q.ik_ok))
             q.max_steps = int(np.ceil(_max_time(q, cfg.settle) / h))
-        n = max(q.max_steps for q in queries)  # the log rows, written chunk by chunk
-        self.log_sensors = np.empty((b, n, sim.model.nsensordata))  # rows >= steps unused
-        self.log_ref = np.empty((b, n, 3, j))  # q_ref, qd_ref, qdd_ref
-        self.log_sample = np.empty((b, n))
-        self.steps = np.zeros(b, dtype=np.int64)
+        self.limit = np.array([q.max_steps for q in queries], dtype=np.int64)  # last step
+        self.active = np.ones(b, dtype=bool)
+        self.pieces: list[list[tuple]] = [[] for _ in range(b)]  # the log, chunk by chunk
+        self.scratch = mujoco.MjData(sim.model)
+        self.simulated = 0  # env-steps simulated (dropped ones included)
 
     # ----------------------------------------------------------------- helpers
     def joints_now(self, i: int) -> np.ndarray:
@@ -137,16 +178,36 @@ class _Batch:
         mujoco.mj_kinematics(self.sim.model, self.scratch)
         return self.scratch.site_xpos[self.sim.tcp_site].copy()
 
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """``robot.fk`` of ``(N, J)`` rows in blocks of fixed sizes (one compilation each)."""
+        small, big = _FK_BLOCKS
+        n = len(q)
+        out = np.empty((n, 4, 4))
+        start = 0
+        while start < n:
+            size = big if n - start > small else small
+            rows = q[start:start + size]
+            m = len(rows)
+            if m < size:
+                rows = np.concatenate([rows, np.repeat(rows[-1:], size - m, axis=0)])
+            out[start:start + m] = self.sim.robot.fk(rows)[:m]
+            start += m
+        return out
+
     # ----------------------------------------------------------------- events
-    def apply_events(self, i: int, step: int) -> None:
-        q = self.queries[i]
+    def apply_events(self, i: int) -> None:
+        """The events due at execution ``i``'s step, in order, up to the first re-plan (which
+        waits in :attr:`waiting`; the rest follow once it is solved)."""
+        q, step = self.queries[i], int(self.step[i])
         while self.next_event[i] < len(q.events) and q.events[self.next_event[i]][0] == step:
             _, _, kind, ev, data = q.events[self.next_event[i]]
             self.next_event[i] += 1
-            s = float(self.sample[i])
-            t = step * self.sim.timestep
-            base = dict(kind=kind, t=t, step=step, phase=s, sample=-1, ratio=1.0,
-                        ik_failures=0, qd_ref_jump=0.0, applied=True, note="")
+            base = dict(kind=kind, t=step * self.h, step=step, phase=float(self.sample[i]),
+                        sample=-1, ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=True,
+                        note="")
+            if kind in ("goal_move", "obstacle"):
+                self.waiting[i] = (kind, ev, data, base)
+                break
             if kind == "hold_start":
                 self.holds[i] += 1
                 self.anchor[i] = self.tcp_of(self.joints_now(i))
@@ -157,45 +218,89 @@ class _Batch:
             elif kind == "push_start":
                 self.force[i] += np.asarray(ev.force, dtype=np.float64)
                 base["note"] = f"force {np.asarray(ev.force).tolist()} N"
-            elif kind == "push_end":
+            else:  # push_end
                 self.force[i] -= np.asarray(ev.force, dtype=np.float64)
                 base["note"] = "push ends"
-            else:
-                base.update(self.replan(i, kind, ev, data, s))
-                if base["applied"]:
-                    self.pending_jump[i].append(len(q.applied))
+            q.applied.append(AppliedEvent(**base))
+        nxt = self.next_event[i]
+        self.next_step[i] = q.events[nxt][0] if nxt < len(q.events) else _NEVER
+        self.retarget[i] = True
+
+    def replan_waiting(self) -> None:
+        """Algorithm 4 lines 10-18 for the waiting executions (up to :data:`REPLAN_BATCH`)
+        at once."""
+        items = sorted(self.waiting.items())[:REPLAN_BATCH]
+        for i, _ in items:
+            del self.waiting[i]
+        for (i, (_, _, _, base)), out in zip(items, self._replan(items)):
+            base.update(out)
+            q = self.queries[i]
+            if base["applied"]:
+                self.pending_jump[i].append(len(q.applied))
             q.applied.append(AppliedEvent(**base))
 
-    def replan(self, i: int, kind: str, ev, x_goal, s: float) -> dict:
-        """Algorithm 4 lines 10-18 for execution ``i`` at plan sample coordinate ``s``."""
+    def _replan(self, items: list) -> list[dict]:
         from kinematics import task_to_poses
 
-        q, cfg, t = self.queries[i], self.cfg, self.T
-        k = int(np.floor(s))
-        if k > t - 4:
-            return dict(applied=False, note=f"too late to re-plan: the phase is at sample "
-                        f"{s:.2f} > T - 4 = {t - 4}")
-        spheres = q.spheres
-        if kind == "goal_move":
-            goal = np.asarray(ev.goal, dtype=np.float64)
-        else:
-            goal, x_goal = q.goal, q.plan[-1]
-            spheres = _merge_spheres(spheres, ev.spheres)
-            inside = _inside(self.tcp_of(self.joints_now(i)), ev.spheres, cfg.obstacle_dims)
-            if inside is not None:
-                q.spheres = spheres  # known from now on, even though not avoided here
-                return dict(applied=False, note=f"the TCP is inside obstacle {inside} when it "
-                            "appears: nothing to re-plan around")
+        cfg, t = self.cfg, self.T
+        out: list = [None] * len(items)
+        work = []  # (position in items, execution, k, goal (4, 4), x_goal (6,), spheres)
+        for n, (i, (kind, ev, x_goal, base)) in enumerate(items):
+            q, s = self.queries[i], base["phase"]
+            k = int(np.floor(s))
+            if k > t - 4:
+                out[n] = dict(applied=False, note=f"too late to re-plan: the phase is at sample "
+                              f"{s:.2f} > T - 4 = {t - 4}")
+                continue
+            spheres = q.spheres
+            if kind == "goal_move":
+                goal = np.asarray(ev.goal, dtype=np.float64)
+            else:
+                goal, x_goal = q.goal, q.plan[-1]
+                spheres = _merge_spheres(spheres, ev.spheres)
+                inside = _inside(self.tcp_of(self.joints_now(i)), ev.spheres,
+                                 cfg.obstacle_dims)
+                if inside is not None:
+                    q.spheres = spheres  # known from now on, even though not avoided here
+                    out[n] = dict(applied=False, note=f"the TCP is inside obstacle {inside} "
+                                  "when it appears: nothing to re-plan around")
+                    continue
+            work.append((n, i, k, goal, x_goal, spheres))
+        if not work:
+            return out
+        rows = [w[1] for w in work]
+        ks = np.array([w[2] for w in work])
         try:
-            new = _planning.replan(q.demo, q.plan, k, x_goal, spheres, cfg.obstacle_dims)
+            plans = _planning.replan_batch(
+                np.stack([self.queries[i].demo for i in rows]),
+                np.stack([self.queries[i].plan for i in rows]), ks,
+                np.stack([w[4] for w in work]), [w[5] for w in work], cfg.obstacle_dims)
         except ValueError as exc:
-            if kind == "obstacle":
-                q.spheres = spheres
-            return dict(sample=k, applied=False, note=f"re-plan failed: {exc}")
-        poses = task_to_poses(new.x, q.rotation_ref)[k + 1:]  # full length: one compilation
-        seed = np.clip(self.joints_now(i), self.sim.robot.lower, self.sim.robot.upper)
-        tail, ok, _ = _planning.joints(self.sim.robot, poses, seed, cfg.mask, cfg.ik_options,
-                                       length=t)
+            if len(work) == 1:
+                n, i, _, _, _, spheres = work[0]
+                if items[n][1][0] == "obstacle":
+                    self.queries[i].spheres = spheres
+                out[n] = dict(sample=work[0][2], applied=False, note=f"re-plan failed: {exc}")
+                return out
+            # One bad re-plan must not take the others with it: solve them one by one.
+            for w in work:
+                out[w[0]] = self._replan([items[w[0]]])[0]
+            return out
+        poses = [task_to_poses(p.x, self.queries[i].rotation_ref)[k + 1:]
+                 for p, i, k in zip(plans, rows, ks)]
+        seeds = np.stack([np.clip(self.joints_now(i), self.sim.robot.lower,
+                                  self.sim.robot.upper) for i in rows])
+        tails = _planning.joints(self.sim.robot, poses, seeds, cfg.mask, cfg.ik_options,
+                                 length=t)
+        for (n, i, k, goal, _, spheres), new, (tail, ok) in zip(work, plans, tails):
+            out[n] = self._splice(i, k, goal, spheres, new, tail, ok, items[n][1][0],
+                                  items[n][1][3]["phase"])
+        return out
+
+    def _splice(self, i, k, goal, spheres, new, tail, ok, kind, s) -> dict:
+        """Lines 16-18 for execution ``i``: the re-planned joints from sample ``k + 2`` on,
+        the reference spliced at phase sample ``s``, the time step re-scaled."""
+        q, cfg = self.queries[i], self.cfg
         joints = q.joints.copy()
         joints[k + 2:] = tail[1:]
         failures = int(np.sum(~ok[1:]))
@@ -211,8 +316,8 @@ class _Batch:
         rf.put(self.breaks, self.coef, self.segments, i, self.refs[i])
         self.rate_nominal[i] /= ratio
         if cfg.retime == "paper":  # line 18 as printed: the new time step applies at once
-            self.phase.rate[i] = self.rate_nominal[i] * self.stop_factor()[i]
-            self.phase.accel[i] = 0.0
+            self.rate[i] = self.rate_nominal[i] * self.stop_factor(np.array([i]))[0]
+            self.accel[i] = 0.0
         q.plan, q.joints, q.goal, q.spheres = new.x, joints, goal, spheres
         q.ik_ok = q.ik_ok.copy()
         q.ik_ok[k + 2:] = ok[1:]
@@ -221,115 +326,161 @@ class _Batch:
             notes.append("avoided")
         return dict(sample=k, ratio=ratio, ik_failures=failures, note="; ".join(notes))
 
-    def stop_factor(self) -> np.ndarray:
+    # ----------------------------------------------------------------- phase stopping
+    def stop_factor(self, idx: np.ndarray) -> np.ndarray:
         if not self.cfg.phase_stop:
-            return np.ones_like(self.error)
-        return ph.stop_factor(self.error, self.cfg.stop_free, self.cfg.stop_scale)
+            return np.ones(len(idx))
+        return ph.stop_factor(self.error[idx], self.cfg.stop_free, self.cfg.stop_scale)
 
     def rate_target(self, idx: np.ndarray) -> np.ndarray:
         """The phase rate target of the executions ``idx`` (see :mod:`.phase`)."""
-        g = self.stop_factor()[idx]
+        g = self.stop_factor(idx)
         target = self.rate_nominal[idx] * g
         if self.cfg.phase_stop:
-            pull = (self.arm_phase[idx] - self.phase.s[idx]) / self.cfg.retreat_time
+            pull = (self.arm_phase[idx] - self.s[idx]) / self.cfg.retreat_time
             target = target + (1.0 - g) * pull
         return target
 
+    def free(self, idx: np.ndarray) -> np.ndarray:
+        """Which of ``idx`` may run free: the target is the nominal rate (``g = 1`` at the
+        last boundary) and nothing holds or pushes the TCP."""
+        if not self.cfg.phase_stop:
+            return np.ones(len(idx), dtype=bool)
+        return ((self.target[idx] == self.rate_nominal[idx]) & (self.holds[idx] == 0)
+                & ~np.any(self.force[idx] != 0.0, axis=1))
+
     # ----------------------------------------------------------------- the loop
     def run(self) -> None:
-        sim, cfg, queries = self.sim, self.cfg, self.queries
-        h = sim.timestep
-        tick = max(1, int(round(cfg.monitor_period / h)))
-        settle = int(round(cfg.settle / h))
-        omega = 1.0 / cfg.phase_time_constant
-        kv_kp = sim.kv / sim.kp
-        nstate, nsens, nctrl = sim.state_size, sim.model.nsensordata, sim.control_size
-        ctl = sim.control
-        xfrc_col = ctl["xfrc"].start + 6 * sim.tcp_body
-        eq_col = ctl["eq_active"].start + sim.hold_equality
-        mocap_col = ctl["mocap_pos"].start + 3 * sim.hold_mocap
-        tcp_cols = sim.sensors["tcp_pos"]
-        datas = [mujoco.MjData(sim.model) for _ in range(max(1, cfg.threads))]
-        b = len(queries)
-        active = np.ones(b, dtype=bool)
-        done = np.full(b, -1, dtype=np.int64)  # step at which the phase reached its end
-        limit = np.array([q.max_steps for q in queries], dtype=np.int64)  # last step
-        next_step = np.array([q.events[0][0] if q.events else _NEVER for q in queries])
-        step = 0
+        cfg = self.cfg
+        self.datas = [mujoco.MjData(self.sim.model) for _ in range(max(1, cfg.threads))]
         with rollout.Rollout(nthread=cfg.threads if cfg.threads > 1 else 0) as pool:
-            while active.any():
-                idx = np.flatnonzero(active)
-                for i in idx[next_step[idx] == step]:
-                    self.apply_events(i, step)
-                    q = queries[i]
-                    nxt = self.next_event[i]
-                    next_step[i] = q.events[nxt][0] if nxt < len(q.events) else _NEVER
-                # The chunk ends at the next tick, event or finish of any active execution.
-                end = int(min((step // tick + 1) * tick, next_step[idx].min(), limit[idx].min()))
-                n = end - step
-                target = self.rate_target(idx)
-                sub = ph.PhaseState(self.phase.s[idx], self.phase.rate[idx],
-                                    self.phase.accel[idx])
-                s, rate, accel = ph.advance(sub, target, omega, h * np.arange(n + 1))
-                sig, dsig, ddsig = ph.warp(s, self.T - 1, self.ease[idx, None])
-                qr, dq, ddq = rf.evaluate_batch(self.breaks[idx], self.coef[idx],
-                                                self.segments[idx], sig)
-                ddq = ddq * (dsig * dsig)[..., None] + dq * ddsig[..., None]  # d/ds of S(sigma)
-                dq = dq * dsig[..., None]
-                qd_ref = dq * rate[..., None]
-                qdd_ref = ddq * (rate * rate)[..., None] + dq * accel[..., None]
-                for row in np.flatnonzero([bool(self.pending_jump[i]) for i in idx]):
-                    i = idx[row]  # the velocity jump at the re-plans applied just now
-                    jump = float(np.max(np.abs(qd_ref[row, 0] - self.last_qd_ref[i])))
-                    for e in self.pending_jump[i]:
-                        queries[i].applied[e] = queries[i].applied[e]._replace(qd_ref_jump=jump)
-                    self.pending_jump[i] = []
-                control = np.zeros((len(idx), n, nctrl))
-                # The set-point of step m is the reference at the step's end, t_{m+1}.
-                control[:, :, ctl["ctrl"]] = qr[:, 1:] + kv_kp * qd_ref[:, 1:]
-                control[:, :, xfrc_col:xfrc_col + 3] = self.force[idx, None, :]
-                control[:, :, eq_col] = (self.holds[idx] > 0)[:, None]
-                control[:, :, mocap_col:mocap_col + 3] = self.anchor[idx, None, :]
-                states = np.empty((len(idx), n, nstate))
-                sensors = np.empty((len(idx), n, nsens))
-                pool.rollout([sim.model] * len(idx), datas, self.state[idx], control,
-                             control_spec=CONTROL_SPEC, skip_checks=True, nstep=n,
-                             state=states, sensordata=sensors)
-                self.state[idx] = states[:, -1]
-                self.phase.s[idx], self.phase.rate[idx] = s[:, -1], rate[:, -1]
-                self.phase.accel[idx] = accel[:, -1]
-                self.sample[idx] = sig[:, -1]
-                self.last_qd_ref[idx] = qd_ref[:, -1]
-                # Sensor row m is the state before step m: time t_m, like the reference's m.
-                self.log_sensors[idx, step:end] = sensors
-                self.log_ref[idx, step:end, 0] = qr[:, :n]
-                self.log_ref[idx, step:end, 1] = qd_ref[:, :n]
-                self.log_ref[idx, step:end, 2] = qdd_ref[:, :n]
-                self.log_sample[idx, step:end] = sig[:, :n]
-                self.steps[idx] = end
-                tcp = sensors[:, -1, tcp_cols]
-                ref_tcp = np.stack([self.tcp_of(qi) for qi in qr[:, n - 1]])
-                self.error[idx] = np.linalg.norm(tcp - ref_tcp, axis=1)
-                if cfg.phase_stop:  # the arm's own phase, where g < 1 needs it
-                    for row in np.flatnonzero(self.error[idx] > cfg.stop_free):
-                        i = idx[row]
-                        arm = ph.nearest_sample(queries[i].plan[:, :3], tcp[row],
-                                                sig[row, n - 1], _RETREAT_WINDOW)
-                        self.arm_phase[i] = ph.unwarp(arm, self.T - 1, self.ease[i])
-                reached = idx[(done[idx] < 0) & (s[:, -1] >= self.length[idx])]
-                done[reached] = end
-                limit[reached] = np.minimum(end + settle, limit[reached])
-                active[idx[end >= limit[idx]]] = False
-                step = end
-        for q, d in zip(queries, done):
+            self.pool = pool
+            while self.active.any():
+                for i in np.flatnonzero(self.active & (self.next_step == self.step)):
+                    if i not in self.waiting:
+                        self.apply_events(int(i))
+                movable = self.active.copy()
+                movable[list(self.waiting)] = False
+                if self.waiting and (len(self.waiting) >= REPLAN_BATCH or not movable.any()):
+                    self.replan_waiting()
+                    continue  # then the rest of their events at this step
+                idx = np.flatnonzero(movable)
+                due = idx[self.retarget[idx]]
+                self.target[due] = self.rate_target(due)
+                self.retarget[due] = False
+                free = self.free(idx)
+                step = self.step[idx]
+                end = np.minimum(self.next_step[idx], self.limit[idx])
+                cap = np.where(free, step + FREE_STEPS, (step // self.tick + 1) * self.tick)
+                end = np.minimum(end, cap)
+                for rows, ends, is_free in ((idx[~free], end[~free], False),
+                                            (idx[free], end[free], True)):
+                    if rows.size:
+                        self.advance(rows, ends, is_free)
+        for q, d in zip(self.queries, self.done):
             q.done_step = int(d)
 
+    def advance(self, rows: np.ndarray, ends: np.ndarray, free: bool) -> None:
+        """Simulate the executions ``rows`` from their steps to ``ends`` (one rollout), keep
+        their steps (free: up to the first tick whose error is above the threshold)."""
+        sim, cfg, tick = self.sim, self.cfg, self.tick
+        h = self.h
+        start = self.step[rows]
+        n = ends - start
+        # A chunk end is a boundary when it is a tick, an event or the limit (a free chunk
+        # may also end at FREE_STEPS, which is none).
+        boundary_end = ((ends % tick == 0) | (ends == self.next_step[rows])
+                        | (ends == self.limit[rows]))
+        width = int(n.max())
+        offset = np.arange(width + 1)
+        s, rate, accel = ph.advance(ph.PhaseState(self.s[rows], self.rate[rows],
+                                                  self.accel[rows]),
+                                    self.target[rows], self.omega, h * offset)
+        # The phase reaches its end: at the first boundary where s >= L (then `settle` more).
+        at = start[:, None] + offset[None, :]
+        inside = (offset[None, :] >= 1) & (offset[None, :] <= n[:, None])
+        bound = inside & ((at % tick == 0) | ((offset[None, :] == n[:, None])
+                                              & boundary_end[:, None]))
+        reached = bound & (s >= self.length[rows, None]) & (self.done[rows] < 0)[:, None]
+        has_end = reached.any(axis=1)
+        k_end = np.argmax(reached, axis=1)
+        new_limit = np.where(has_end, np.minimum(start + k_end + self.settle, self.limit[rows]),
+                             self.limit[rows])
+        n = np.minimum(n, new_limit - start)
+        boundary_end |= start + n == new_limit
+        width = int(n.max())
+        s, rate, accel = s[:, :width + 1], rate[:, :width + 1], accel[:, :width + 1]
+        at = at[:, :width + 1]
+        sig, dsig, ddsig = ph.warp(s, self.T - 1, self.ease[rows, None])
+        qr, dq, ddq = rf.evaluate_batch(self.breaks[rows], self.coef[rows],
+                                        self.segments[rows], sig)
+        ddq = ddq * (dsig * dsig)[..., None] + dq * ddsig[..., None]  # d/ds of S(sigma)
+        dq = dq * dsig[..., None]
+        qd_ref = dq * rate[..., None]
+        qdd_ref = ddq * (rate * rate)[..., None] + dq * accel[..., None]
+        for r, i in enumerate(rows):
+            if self.pending_jump[i]:  # the velocity jump at the re-plans applied just now
+                jump = float(np.max(np.abs(qd_ref[r, 0] - self.last_qd_ref[i])))
+                q = self.queries[i]
+                for e in self.pending_jump[i]:
+                    q.applied[e] = q.applied[e]._replace(qd_ref_jump=jump)
+                self.pending_jump[i] = []
+
+        ctl = sim.control
+        xfrc = ctl["xfrc"].start + 6 * sim.tcp_body
+        eq = ctl["eq_active"].start + sim.hold_equality
+        mocap = ctl["mocap_pos"].start + 3 * sim.hold_mocap
+        control = np.zeros((len(rows), width, sim.control_size))
+        # The set-point of step m is the reference at the step's end, t_{m+1}.
+        control[:, :, ctl["ctrl"]] = qr[:, 1:] + (sim.kv / sim.kp) * qd_ref[:, 1:]
+        control[:, :, xfrc:xfrc + 3] = self.force[rows, None, :]
+        control[:, :, eq] = (self.holds[rows] > 0)[:, None]
+        control[:, :, mocap:mocap + 3] = self.anchor[rows, None, :]
+        states = np.empty((len(rows), width, sim.state_size))
+        sensors = np.empty((len(rows), width, sim.model.nsensordata))
+        self.pool.rollout([sim.model] * len(rows), self.datas, self.state[rows], control,
+                          control_spec=CONTROL_SPEC, skip_checks=True, nstep=width,
+                          state=states, sensordata=sensors)
+        self.simulated += len(rows) * width
+        # Sensor row m is the state before step m (time t_m, like the reference's row m).
+        tcp_ref = self.fk(qr[:, :width].reshape(-1, sim.dof)).reshape(len(rows), width, 4, 4)
+        err = np.linalg.norm(sensors[..., sim.sensors["tcp_pos"]] - tcp_ref[..., :3, 3], axis=-1)
+        if free and cfg.phase_stop:
+            # err[:, m] is the error seen at the boundary m + 1 (measured at t_m).
+            ticks = (at[:, 1:] % tick == 0) & (offset[None, 1:width + 1] < n[:, None])
+            over = ticks & (err > cfg.stop_free)
+            cut = over.any(axis=1)
+            n = np.where(cut, np.argmax(over, axis=1) + 1, n)
+            boundary_end |= cut
+        ended = has_end & (k_end <= n)
+        self.done[rows[ended]] = start[ended] + k_end[ended]
+        self.limit[rows[ended]] = new_limit[ended]
+        r_ = np.arange(len(rows))
+        last = n - 1
+        self.state[rows] = states[r_, last]
+        self.s[rows], self.rate[rows], self.accel[rows] = s[r_, n], rate[r_, n], accel[r_, n]
+        self.sample[rows] = sig[r_, n]
+        self.last_qd_ref[rows] = qd_ref[r_, n]
+        self.error[rows] = err[r_, last]
+        for r, i in enumerate(rows):
+            m = n[r]
+            self.pieces[i].append((sensors[r, :m], qr[r, :m], qd_ref[r, :m], qdd_ref[r, :m],
+                                   sig[r, :m], tcp_ref[r, :m]))
+        self.step[rows] = start + n
+        self.retarget[rows] |= boundary_end
+        if cfg.phase_stop:  # the arm's own phase, where g < 1 needs it
+            far = boundary_end & (self.error[rows] > cfg.stop_free)
+            if far.any():
+                r = np.flatnonzero(far)
+                tcp = sensors[r, last[r]][:, sim.sensors["tcp_pos"]]
+                paths = np.stack([self.queries[i].plan[:, :3] for i in rows[r]])
+                arm = ph.nearest_samples(paths, tcp, sig[r, last[r]], _RETREAT_WINDOW)
+                self.arm_phase[rows[r]] = ph.unwarp(arm, self.T - 1, self.ease[rows[r]])
+        self.active[rows] = self.step[rows] < self.limit[rows]
+
     def rows(self, i: int) -> tuple[np.ndarray, ...]:
-        """Execution ``i``'s log rows: sensors, q_ref, qd_ref, qdd_ref, sigma."""
-        n = self.steps[i]
-        ref = self.log_ref[i, :n]
-        return (self.log_sensors[i, :n], ref[:, 0], ref[:, 1], ref[:, 2],
-                self.log_sample[i, :n])
+        """Execution ``i``'s log rows: sensors, q_ref, qd_ref, qdd_ref, sigma, tcp_ref."""
+        return tuple(np.concatenate(parts) for parts in zip(*self.pieces[i]))
 
 
 _NEVER = np.iinfo(np.int64).max
@@ -350,9 +501,9 @@ def _inside(point: np.ndarray, spheres, dims) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
-def run(sim: SimRobot, queries: list[Query], cfg: Settings) -> list[tuple]:
+def run(sim: SimRobot, queries: list[Query], cfg: Settings) -> tuple[list[tuple], int]:
     """Simulate every query to its end (fills ``applied`` and ``done_step``); returns each
-    query's log rows (see ``_Batch.rows``)."""
+    query's log rows (see ``_Batch.rows``) and the env-steps simulated."""
     batch = _Batch(sim, queries, cfg)
     batch.run()
-    return [batch.rows(i) for i in range(len(queries))]
+    return [batch.rows(i) for i in range(len(queries))], batch.simulated

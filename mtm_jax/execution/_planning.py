@@ -1,12 +1,14 @@
 """Algorithm 4's planning steps for the executor, on the core and kinematics APIs.
 
-- :func:`plan`: lines 1-6: MTM of every task dimension (Algorithm 1), then obstacle avoidance
-  (Algorithm 2) in the obstacle dimensions.
-- :func:`replan`: lines 13-15: the continuous Algorithm 3 (:func:`mtm_jax.replan_batch`: samples
-  ``0 .. k + 1`` kept, so the plan stays C2 at the switch), then Algorithm 2 on the re-planned
-  part with the kept samples pinned.
+- :func:`plan_batch`: lines 1-6: MTM of every task dimension (Algorithm 1), then obstacle
+  avoidance (Algorithm 2) in the obstacle dimensions.
+- :func:`replan_batch`: lines 13-15: the continuous Algorithm 3 (:func:`mtm_jax.replan_batch`:
+  samples ``0 .. k + 1`` kept, so the plan stays C2 at the switch), then Algorithm 2 on the
+  re-planned part with the kept samples pinned.
 - :func:`joints`: lines 7 and 16: IK along the plan, seeded with the given joints so the arm
   stays on its solution branch.
+
+Each takes many executions at once (one morph, one IK call for all of them).
 - :func:`paper_ratio`, :func:`smooth_ratio`: lines 11 and 17-18.
 
 Task space is :func:`kinematics.poses_to_task`'s: position (m) and rotation vector (rad)
@@ -43,46 +45,58 @@ def _avoid(x: np.ndarray, demo: np.ndarray, spheres, dims, lower=None, upper=Non
     return Replanned(out, ok, note)
 
 
-def plan(demo: np.ndarray, start: np.ndarray, goal: np.ndarray, spheres, dims) -> Replanned:
-    """Algorithm 4 lines 1-6 for one query: ``demo`` ``(T, 6)``, ``start``/``goal`` ``(6,)``."""
-    res = mtm_jax.morph(demo, start, goal)
-    x = np.asarray(res.x, dtype=np.float64)
-    if spheres is None:
-        return Replanned(x, True, "")
-    return _avoid(x, demo, spheres, dims)
+def plan_batch(demos: np.ndarray, starts: np.ndarray, goals: np.ndarray, spheres: list,
+               dims) -> list[Replanned]:
+    """Algorithm 4 lines 1-6 for ``B`` queries: ``demos`` ``(B, T, 6)``, ``starts``/``goals``
+    ``(B, 6)``, ``spheres``: ``B`` entries (:class:`mtm_jax.Spheres` or None). One morph for
+    all; the avoidance per query that has obstacles."""
+    x = np.asarray(mtm_jax.morph_batch(demos, starts, goals).x, dtype=np.float64)
+    return [Replanned(x[i], True, "") if sp is None else _avoid(x[i], demos[i], sp, dims)
+            for i, sp in enumerate(spheres)]
 
 
-def replan(demo: np.ndarray, x: np.ndarray, k: int, goal: np.ndarray, spheres,
-           dims) -> Replanned:
-    """Algorithm 4 lines 13-15: re-plan ``x`` ``(T, 6)`` from sample ``k`` to ``goal``."""
-    res = mtm_jax.replan_batch(demo[None], x[None], np.int64(k), goal[None])
-    new = np.asarray(res.x, dtype=np.float64)[0]
-    if spheres is None:
-        return Replanned(new, True, "")
-    t = x.shape[0]
-    kept = np.arange(t)[:, None] <= k + 1
-    lower = np.where(kept, new, -np.inf)
-    upper = np.where(kept, new, np.inf)
-    return _avoid(new, demo, spheres, dims, lower, upper)
+def replan_batch(demos: np.ndarray, plans: np.ndarray, ks: np.ndarray, goals: np.ndarray,
+                 spheres: list, dims) -> list[Replanned]:
+    """Algorithm 4 lines 13-15 for ``R`` executions: re-plan ``plans`` ``(R, T, 6)`` from the
+    samples ``ks`` ``(R,)`` to ``goals`` ``(R, 6)`` (one continuous re-plan for all), then
+    avoid ``spheres[r]`` (None: no obstacle) with the kept samples pinned."""
+    res = mtm_jax.replan_batch(demos, plans, np.asarray(ks, dtype=np.int64), goals)
+    new = np.asarray(res.x, dtype=np.float64)
+    t = plans.shape[1]
+    out = []
+    for r, sp in enumerate(spheres):
+        if sp is None:
+            out.append(Replanned(new[r], True, ""))
+            continue
+        kept = np.arange(t)[:, None] <= ks[r] + 1
+        out.append(_avoid(new[r], demos[r], sp, dims, np.where(kept, new[r], -np.inf),
+                          np.where(kept, new[r], np.inf)))
+    return out
 
 
-def joints(robot, poses: np.ndarray, q0: np.ndarray | None, mask: str, ik_options: dict,
-           length: int | None = None):
-    """IK along ``poses`` ``(n, 4, 4)`` from ``q0`` (``None``: the seedless first sample).
+def joints(robot, poses: list, q0: np.ndarray | None, mask: str, ik_options: dict,
+           length: int, seed: int = 0):
+    """IK along each of the ``R`` pose sequences ``poses[r]`` ``(n_r, 4, 4)`` (``n_r <=
+    length``), in one call.
 
-    ``length`` pads the targets with copies of the last pose to a fixed length, so every call
-    reuses one compiled program; the padding is dropped from the result.
+    Each sequence is padded with copies of its last pose to ``length``, so every call reuses
+    one compiled program; the padding is dropped from the result.
+
+    Args:
+        q0: ``(R, J)`` the joints each starts from (the arm's current joints), or None: the
+            seedless branch search of :meth:`kinematics.Robot.ik_trajectory`, with the same
+            ``seed`` for every sequence (each gets what it gets alone).
 
     Returns:
-        ``(q (n, J), success (n,), position_error (n,))``.
+        ``R`` tuples ``(q (n_r, J), success (n_r,))``.
     """
-    n = poses.shape[0]
-    targets = poses
-    if length is not None and length > n:
-        targets = np.concatenate([poses, np.repeat(poses[-1:], length - n, axis=0)])
-    res = robot.ik_trajectory(targets, q0=q0, mask=mask, **ik_options)
-    return (np.asarray(res.q)[:n], np.asarray(res.success, dtype=bool)[:n],
-            np.asarray(res.position_error)[:n])
+    targets = np.stack([np.concatenate([p, np.repeat(p[-1:], length - len(p), axis=0)])
+                        for p in poses])
+    seeds = None if q0 is not None else np.full(len(poses), seed)
+    res = robot.ik_trajectory(targets, q0=q0, mask=mask,
+                              **({} if seeds is None else {"seed": seeds}), **ik_options)
+    q, ok = np.asarray(res.q), np.asarray(res.success, dtype=bool)
+    return [(q[r, :len(p)], ok[r, :len(p)]) for r, p in enumerate(poses)]
 
 
 def paper_ratio(dt: float, before: np.ndarray, after: np.ndarray, k: int) -> tuple[float, str]:

@@ -252,10 +252,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         x_demo, rot_ref = [p[0] for p in pairs], [p[1] for p in pairs]
         x_points = np.stack([poses_to_task(points[i], reference=rot_ref[i])[0]
                              for i in range(b)])
-    queries = []
-    joints_targets = []
-    for i in range(b):
-        p = _planning.plan(x_demo[i], x_points[i, 0], x_points[i, 1], per_obstacles[i], dims)
+    plans = _planning.plan_batch(np.stack(x_demo), x_points[:, 0], x_points[:, 1],
+                                 per_obstacles, dims)
+    queries, joints_targets = [], []
+    for i, p in enumerate(plans):
         if not p.collision_free:
             raise ValueError(f"obstacles{f'[{i}]' if b > 1 else ''}: no collision-free plan "
                              f"({p.note})")
@@ -265,9 +265,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
             goal=goals[i].copy(), duration=float(durations[i]), ease=float(ease[i]),
             events=_engine.schedule(per_events[i], sim.timestep, x_points[i, 2:]),
             spheres=per_obstacles[i]))
-    if q_starts is None:  # one query at a time: its random IK starts do not depend on B
-        q0 = np.stack([robot.ik_trajectory(tg[:1], q0=None, mask=mask, seed=opts.seed,
-                                           **ik_options).q[0] for tg in joints_targets])
+    if q_starts is None:  # the same seed for each: its branch does not depend on the batch
+        q0 = np.stack([q[0] for q, _ in _planning.joints(
+            robot, [tg[:1] for tg in joints_targets], None, mask, ik_options, length=1,
+            seed=opts.seed)])
     else:
         q0 = np.asarray(q_starts, dtype=np.float64)
         if q0.shape != (b, robot.dof):
@@ -289,13 +290,9 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         stop_free=opts.stop_free, stop_scale=opts.stop_scale,
         phase_time_constant=opts.phase_time_constant, retreat_time=opts.retreat_time,
         threads=int(opts.threads))
-    rows = _engine.run(sim, queries, cfg)
-    q_ref = np.concatenate([r[1] for r in rows])
-    tcp_ref = _fk(robot, q_ref)  # one batched FK for every log
-    ends = np.cumsum([0] + [len(r[1]) for r in rows])
+    rows, _ = _engine.run(sim, queries, cfg)
     tool_axis = (0.0, 0.0, 1.0)
-    return [_log_of(sim, q, r, tcp_ref[a:z], mask, tool_axis, opts, t)
-            for q, r, a, z in zip(queries, rows, ends[:-1], ends[1:])]
+    return [_log_of(sim, q, r, mask, tool_axis, opts, t) for q, r in zip(queries, rows)]
 
 
 def _check_spheres(spheres, d: int, label: str) -> None:
@@ -312,9 +309,9 @@ def _check_spheres(spheres, d: int, label: str) -> None:
         raise ValueError(f"{label}: centers and radii must be finite, radii >= 0")
 
 
-def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, tcp_ref: np.ndarray, mask: str,
-            tool_axis, opts: ExecuteOptions, t: int) -> ExecutionLog:
-    sens, q_ref, qd_ref, qdd_ref, sample = rows
+def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, mask: str, tool_axis,
+            opts: ExecuteOptions, t: int) -> ExecutionLog:
+    sens, q_ref, qd_ref, qdd_ref, sample, tcp_ref = rows
     S = sim.sensors
     n = sens.shape[0]
     tcp = np.zeros((n, 4, 4))
@@ -333,15 +330,6 @@ def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, tcp_ref: np.ndarray, m
                               velocity_limit=sim.velocity_limit, effort_limit=sim.effort_limit,
                               phase_end=t - 1, initial_ik_failures=q.initial_ik_failures)
     return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance))
-
-
-def _fk(robot, q: np.ndarray, block: int = 4096) -> np.ndarray:
-    """``robot.fk`` of ``(N, J)`` rows in padded blocks of a fixed size (one compilation for
-    logs of any length)."""
-    pad = -len(q) % block
-    full = np.concatenate([q, np.repeat(q[-1:], pad, axis=0)]) if pad else q
-    return np.concatenate([robot.fk(full[i:i + block])
-                           for i in range(0, len(full), block)])[:len(q)]
 
 
 def _quat_to_matrix(quat: np.ndarray) -> np.ndarray:

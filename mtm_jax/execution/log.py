@@ -75,14 +75,20 @@ def _path_distance(points: np.ndarray, sample: np.ndarray, path: np.ndarray,
     be, never less than the distance to the whole polyline."""
     t = path.shape[0]
     step = np.diff(path, axis=0)  # (T - 1, 3)
-    length2 = np.maximum(np.einsum("tc,tc->t", step, step), 1e-300)
+    # Per segment: start (3), direction (3), squared length (1), gathered once per shift.
+    table = np.concatenate([path[:-1], step, np.maximum(np.sum(step * step, axis=1),
+                                                        1e-300)[:, None]], axis=1)
     base = np.clip(np.floor(sample).astype(np.int64), 0, t - 2)
-    seg = np.clip(base[:, None] + np.arange(-window, window + 1)[None, :], 0, t - 2)
-    rel = points[:, None, :] - path[seg]  # (N, 2 window + 1, 3)
-    along = np.einsum("nkc,nkc->nk", rel, step[seg])
-    u = np.clip(along / length2[seg], 0.0, 1.0)
-    d2 = np.einsum("nkc,nkc->nk", rel, rel) - 2.0 * u * along + u * u * length2[seg]
-    return np.sqrt(np.maximum(np.min(d2, axis=1), 0.0))
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    best = np.full(points.shape[0], np.inf)
+    for shift in range(-window, window + 1):  # one segment per point at a time
+        g = table[np.clip(base + shift, 0, t - 2)]
+        rx, ry, rz = x - g[:, 0], y - g[:, 1], z - g[:, 2]
+        along = rx * g[:, 3] + ry * g[:, 4] + rz * g[:, 5]
+        u = np.clip(along / g[:, 6], 0.0, 1.0)
+        d2 = rx * rx + ry * ry + rz * rz - 2.0 * u * along + u * u * g[:, 6]
+        np.minimum(best, d2, out=best)
+    return np.sqrt(np.maximum(best, 0.0))
 
 
 def _axis_angle(a: np.ndarray, b: np.ndarray) -> float:

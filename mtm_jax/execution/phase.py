@@ -99,39 +99,49 @@ def warp(s, last: float, delta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return sig, dsig, ddsig
 
 
-def unwarp(sigma, last: float, delta: float) -> float:
-    """The phase ``s`` with ``warp(s) = sigma`` (bisection in the eased ends)."""
-    sigma = min(max(float(sigma), 0.0), last)
-    if delta <= sigma <= last - delta:
-        return sigma + delta
+def unwarp(sigma, last: float, delta):
+    """The phases ``s`` with ``warp(s) = sigma`` (bisection in the eased ends).
+
+    Args:
+        sigma: sample coordinates, any shape (clamped to ``[0, last]``).
+        last: ``T - 1``.
+        delta: ``> 0``, scalar or broadcastable to ``sigma``.
+    """
+    sigma = np.clip(np.asarray(sigma, dtype=np.float64), 0.0, last)
+    delta = np.asarray(delta, dtype=np.float64)
     w = 2.0 * delta
-    target = (sigma if sigma < delta else last - sigma) / w  # f(u) = target, f increasing
-    lo, hi = 0.0, 1.0
-    for _ in range(50):  # scalar bisection: f(u) = u^3 - u^4 / 2
+    head = sigma < delta
+    target = np.where(head, sigma, last - sigma) / w  # f(u) = target, f increasing
+    lo, hi = np.zeros(np.broadcast(sigma, delta).shape), np.ones(np.broadcast(sigma, delta).shape)
+    for _ in range(50):  # f(u) = u^3 - u^4 / 2
         mid = 0.5 * (lo + hi)
-        if mid ** 3 - 0.5 * mid ** 4 < target:
-            lo = mid
-        else:
-            hi = mid
+        below = mid ** 3 - 0.5 * mid ** 4 < target
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
     u = 0.5 * (lo + hi)
-    return w * u if sigma < delta else last + w - w * u
+    eased = np.where(head, w * u, last + w - w * u)
+    return np.where((delta <= sigma) & (sigma <= last - delta), sigma + delta, eased)
 
 
-def nearest_sample(path: np.ndarray, point: np.ndarray, sigma: float, window: int) -> float:
-    """The sample coordinate of the point of the polyline ``path`` ``(T, 3)`` nearest
-    ``point`` ``(3,)``, searched on the segments from ``floor(sigma) - window`` to the one
-    containing ``sigma`` (the arm is behind its reference, not ahead of it); at most
-    ``sigma``."""
-    t = path.shape[0]
-    hi = min(int(np.floor(sigma)), t - 2)
-    lo = max(hi - window, 0)
-    a, b = path[lo:hi + 1], path[lo + 1:hi + 2]
+def nearest_samples(paths: np.ndarray, points: np.ndarray, sigma: np.ndarray,
+                    window: int) -> np.ndarray:
+    """Per row, the sample coordinate of the point of the polyline ``paths[r]`` ``(T, 3)``
+    nearest ``points[r]`` ``(3,)``, searched on the segments from ``floor(sigma[r]) - window``
+    to the one containing ``sigma[r]`` (the arm is behind its reference, not ahead of it); at
+    most ``sigma[r]``. ``paths`` ``(R, T, 3)``, ``points`` ``(R, 3)``, ``sigma`` ``(R,)``."""
+    t = paths.shape[1]
+    hi = np.minimum(np.floor(sigma).astype(np.int64), t - 2)
+    lo = np.maximum(hi - window, 0)
+    seg = lo[:, None] + np.arange(window + 1)[None, :]
+    valid = seg <= hi[:, None]  # segments lo .. hi
+    seg = np.minimum(seg, t - 2)
+    r = np.arange(paths.shape[0])
+    a, b = paths[r[:, None], seg], paths[r[:, None], seg + 1]
     ab = b - a
-    u = np.clip(np.sum((point - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300),
-                0.0, 1.0)
-    d = np.linalg.norm(point - (a + u[:, None] * ab), axis=1)
-    k = int(np.argmin(d))
-    return min(float(lo + k + u[k]), float(sigma))
+    u = np.clip(np.sum((points[:, None] - a) * ab, axis=-1)
+                / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    d = np.linalg.norm(points[:, None] - (a + u[..., None] * ab), axis=-1)
+    k = np.argmin(np.where(valid, d, np.inf), axis=1)
+    return np.minimum(lo + k + u[r, k], sigma)
 
 
 def stop_factor(error, free: float, scale: float) -> np.ndarray:

@@ -117,3 +117,23 @@ def test_warp_rests_at_both_ends_and_is_c2():
 def test_stop_factor():
     g = ph.stop_factor(np.array([0.0, 1e-3, 2e-3, 11e-3]), free=1e-3, scale=1e-3)
     np.testing.assert_allclose(g, [1.0, 1.0, 0.5, 1.0 / 101.0])
+
+
+def test_nearest_samples_against_a_dense_search():
+    """The arm's own phase: per row, the nearest point of the polyline on the segments from
+    floor(sigma) - window to sigma, found by sampling each segment densely."""
+    rng = np.random.default_rng(4)
+    paths = np.cumsum(rng.normal(0.0, 0.01, (6, 40, 3)), axis=1)
+    sigma = np.array([0.0, 0.4, 7.3, 20.0, 38.9, 39.0])
+    points = paths[np.arange(6), np.floor(sigma).astype(int)] + rng.normal(0, 0.01, (6, 3))
+    got = ph.nearest_samples(paths, points, sigma, window=5)
+    u = np.linspace(0.0, 1.0, 20001)
+    for r in range(6):
+        hi = min(int(np.floor(sigma[r])), 38)
+        best = (np.inf, None)
+        for k in range(max(hi - 5, 0), hi + 1):
+            pts = paths[r, k] + u[:, None] * (paths[r, k + 1] - paths[r, k])
+            d = np.linalg.norm(pts - points[r], axis=1)
+            if d.min() < best[0]:
+                best = (d.min(), k + u[np.argmin(d)])
+        assert got[r] == pytest.approx(min(best[1], sigma[r]), abs=1e-4)
