@@ -51,7 +51,8 @@ REPLAN_BATCH = 16
 """Re-plans solved together: kinematics rolls out up to 16 trajectories per compiled call at
 about the cost of one."""
 
-_FK_BLOCKS = (512, 8192)  # fixed row counts of the reference's forward kinematics (compiled once)
+_FK_BLOCKS = (256, 2048, 8192)  # row counts of the reference's forward kinematics (one
+# compiled program each)
 
 
 @dataclass
@@ -180,12 +181,11 @@ class _Batch:
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """``robot.fk`` of ``(N, J)`` rows in blocks of fixed sizes (one compilation each)."""
-        small, big = _FK_BLOCKS
         n = len(q)
         out = np.empty((n, 4, 4))
         start = 0
-        while start < n:
-            size = big if n - start > small else small
+        while start < n:  # the largest block that fits, the last one padded
+            size = max([b for b in _FK_BLOCKS if b <= n - start], default=_FK_BLOCKS[0])
             rows = q[start:start + size]
             m = len(rows)
             if m < size:
@@ -401,7 +401,8 @@ class _Batch:
         inside = (offset[None, :] >= 1) & (offset[None, :] <= n[:, None])
         bound = inside & ((at % tick == 0) | ((offset[None, :] == n[:, None])
                                               & boundary_end[:, None]))
-        reached = bound & (s >= self.length[rows, None]) & (self.done[rows] < 0)[:, None]
+        reached = (bound & (s >= self.length[rows, None] - _PHASE_EPS)
+                   & (self.done[rows] < 0)[:, None])
         has_end = reached.any(axis=1)
         k_end = np.argmax(reached, axis=1)
         new_limit = np.where(has_end, np.minimum(start + k_end + self.settle, self.limit[rows]),
@@ -484,6 +485,8 @@ class _Batch:
 
 
 _NEVER = np.iinfo(np.int64).max
+_PHASE_EPS = 1e-9  # samples: the phase is at its end within rounding (nominally it gets there
+# exactly at the duration, a tick)
 _RETREAT_WINDOW = 25  # samples behind the phase searched for the arm's own phase
 
 

@@ -176,6 +176,39 @@ def test_batch_equals_single_executions(katana_sim, letter, ends, moved_goal, go
         np.testing.assert_allclose(log.q_ref, single.q_ref, atol=1e-10)
 
 
+def test_each_execution_of_a_batch_is_what_it_is_alone(katana_sim, letter, ends, moved_goal):
+    """Executions with different events in one batch (a re-plan that waits for others, a hold,
+    a push): each log equals the execution run alone."""
+    events = [[Hold(1.0, 1.4)], [GoalMove(2.5, moved_goal)], [],
+              [Push(0.6, 0.9, np.array([4.0, 0.0, 0.0])), GoalMove(1.5, moved_goal)]]
+    starts = np.stack([shifted(ends[0], 0.002 * i) for i in range(4)])
+    logs = execute_batch(katana_sim, letter, starts, np.stack([ends[1]] * 4), DURATION,
+                         events=events)
+    for i, log in enumerate(logs):
+        alone = execute(katana_sim, letter, starts[i], ends[1], DURATION, events=events[i])
+        assert log.q.shape == alone.q.shape
+        np.testing.assert_allclose(log.q, alone.q, atol=1e-10)
+        np.testing.assert_allclose(log.phase, alone.phase, atol=1e-10)
+        assert [e.kind for e in log.events] == [e.kind for e in alone.events]
+
+
+def test_running_free_gives_what_ticking_gives(letter, ends, monkeypatch):
+    """A slow arm (0.7 Hz gains) lags by more than the phase-stopping threshold, so the free
+    chunks are cut at ticks and phase stopping acts: the log equals the one of an engine
+    that updates the target at every tick (no free chunks)."""
+    from mtm_jax.execution import _engine, build_model
+
+    sim = build_model("katana", bandwidth=0.7)
+    free = execute(sim, letter, *ends, DURATION, events=[GoalMove(2.0, ends[1])])
+    assert free.metrics["max_tracking_error"] > ExecuteOptions().stop_free
+    monkeypatch.setattr(_engine._Batch, "free", lambda self, idx: np.zeros(len(idx), bool))
+    ticking = execute(sim, letter, *ends, DURATION, events=[GoalMove(2.0, ends[1])])
+    assert free.q.shape == ticking.q.shape
+    np.testing.assert_allclose(free.q, ticking.q, atol=1e-10)
+    np.testing.assert_allclose(free.q_ref, ticking.q_ref, atol=1e-10)
+    np.testing.assert_allclose(free.phase, ticking.phase, atol=1e-10)
+
+
 def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
     robot = ur5e_sim.robot
     s = np.linspace(0.0, 1.0, 120)[:, None]
