@@ -45,3 +45,88 @@ def test_letter_lies_on_the_board_with_the_marker_down():
     np.testing.assert_allclose(poses[:, :3, 2], np.tile([0.0, 0.0, -1.0], (50, 1)))
     extent = np.ptp(poses[:, :2, 3], axis=0)
     assert extent.max() == pytest.approx(0.1)
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+GOAL_MOVE = """# mtm execute
+name: tiny_goal_move
+experiment: goal_move
+demo: {shape: Sshape, samples: 60}
+duration: 2.0
+queries: [{name: q, start: [0.005, 0.0], goal: [0.0, 0.005]}]
+goal_moves: [{t: 1.0, shift: [0.01, 0.0]}]
+retime: [smooth, paper]
+render: false
+"""
+
+
+def test_a_short_run_writes_its_outputs_and_resumes(tmp_path):
+    """The table's numbers against the arm's forward kinematics of the stored joints; a rerun
+    reuses every verified part, a corrupted part is recomputed, another configuration's
+    folder is refused."""
+    pytest.importorskip("mujoco")
+    import json
+
+    import kinematics
+    from experiments.execution import run
+    from mtm_jax.tools.report import read_csv
+    from mtm_jax.tools.store import StoreError, load_npz
+
+    cfg = _write(tmp_path / "c.yaml", GOAL_MOVE)
+    out = run(str(cfg), str(tmp_path / "o"), progress="off")
+    rows = read_csv(out / "results.csv", floats=("goal_error_mm",))
+    assert [r["run"] for r in rows] == ["q_nominal", "q_smooth", "q_paper"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["parts_computed"] == 3 and summary["versions"]["mujoco"]
+    assert {f"q_{k}_{p}.png" for k in ("nominal", "smooth", "paper")
+            for p in ("path", "joints", "speed")} == set(summary["figures"])
+    assert all((out / f).is_file() for f in summary["figures"])
+    robot = kinematics.load_robot("katana")
+    demo = letter_on_board(load_config(cfg).demo)
+    goal = demo[-1, :3, 3] + [0.0, 0.005, 0.0]
+    for r, moved in zip(rows, (0.0, 0.01, 0.01)):
+        part = load_npz(next((out / "parts").glob(f"{r['run']}.*.npz")))
+        end = robot.fk(part["q"][-1])[:3, 3]
+        expected = np.linalg.norm(end - (goal + [moved, 0.0, 0.0]))
+        assert r["goal_error_mm"] == pytest.approx(1e3 * expected, abs=1e-9)
+    parts = sorted((out / "parts").glob("*.npz"))
+    parts[1].write_bytes(parts[1].read_bytes()[:-10])  # truncated
+    again = json.loads((run(str(cfg), str(out), progress="off") / "summary.json").read_text())
+    assert (again["parts_computed"], again["parts_resumed"]) == (1, 2)
+    assert read_csv(out / "results.csv", floats=("goal_error_mm",)) == rows
+    other = _write(tmp_path / "d.yaml", GOAL_MOVE.replace("t: 1.0", "t: 1.2"))
+    with pytest.raises(StoreError, match="different configuration"):
+        run(str(other), str(out), progress="off")
+
+
+def test_robustness_parts_do_not_change_the_results(tmp_path):
+    """The robustness run cut into parts of 2 or of 3 executions gives the same table (the
+    chunk is not part of the configuration's identity: the parts are recomputed)."""
+    pytest.importorskip("mujoco")
+    import json
+
+    from experiments.execution import run
+    from mtm_jax.tools.report import read_csv
+
+    text = """# mtm execute
+name: tiny_robustness
+experiment: robustness
+demo: {shape: Sshape, samples: 60}
+duration: 2.0
+robustness: {count: 3, seed: 1, hold_fraction: 0.5, push_fraction: 0.5, chunk: CHUNK}
+render: false
+"""
+    out = tmp_path / "o"
+    first = run(str(_write(tmp_path / "a.yaml", text.replace("CHUNK", "2"))), str(out),
+                progress="off")
+    rows = read_csv(first / "results.csv")
+    summary = json.loads((first / "summary.json").read_text())
+    assert len(rows) == 3 and summary["parts_computed"] == 2
+    assert summary["outcomes"]["executions"] == 3
+    assert summary["drawn"] == 3 + summary["unreachable_draws"]
+    run(str(_write(tmp_path / "b.yaml", text.replace("CHUNK", "3"))), str(out), progress="off")
+    assert read_csv(first / "results.csv") == rows

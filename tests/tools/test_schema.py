@@ -15,6 +15,7 @@ from pydantic import TypeAdapter
 
 from experiments.adaptation.config import AdaptConfig
 from experiments.dilemma.config import DilemmaConfig
+from experiments.execution.config import ExecutionConfig
 from mtm_jax.tools import cli
 from mtm_jax.tools.config import ConfigError, load_config
 from mtm_jax.tools.config.solver import solver_classes
@@ -71,15 +72,16 @@ def test_a_misspelled_key_is_rejected_by_the_schema_and_the_models(schema, tmp_p
 
 
 def test_experiment_configs_validate_against_their_models_schemas():
+    broken = {"adapt": {"figures": {"shapez": 1}}, "dilemma": {"lte": {"wieght": 1.0}},
+              "execute": {"demo": {"shpe": "Sshape"}}}
     for kind, schema in (("dilemma", DilemmaConfig.model_json_schema()),
-                         ("adapt", TypeAdapter(AdaptConfig).json_schema())):
+                         ("adapt", TypeAdapter(AdaptConfig).json_schema()),
+                         ("execute", TypeAdapter(ExecutionConfig).json_schema())):
         validator = jsonschema.Draft202012Validator(schema)
         for path in configs_of(kind):
             doc = yaml.safe_load(path.read_text())
             assert not list(validator.iter_errors(doc)), path.name
-            broken = dict(doc, figures={"shapez": 1}) if kind == "adapt" else \
-                dict(doc, lte={"wieght": 1.0})
-            assert not validator.is_valid(broken), path.name
+            assert not validator.is_valid(dict(doc, **broken[kind])), path.name
 
 
 def test_solver_options_are_the_solver_classes_fields(schema):

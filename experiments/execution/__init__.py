@@ -1,0 +1,206 @@
+"""The paper's robot experiments (Figs. 7-8) and a randomized robustness run, in simulation.
+
+A Katana writes a LASA letter on a horizontal board (marker pointing down; the 5-joint arm
+tracks position and tool axis) with :func:`mtm_jax.execution.execute`. Experiments, selected
+by the config's ``experiment`` key (:mod:`.config` holds one model per experiment):
+
+- ``generalization`` (``configs/fig7_generalization.yaml``, paper Fig. 7): the demo reproduced
+  from new starts and goals.
+- ``obstacle`` (``configs/fig8a_obstacle.yaml``, Fig. 8a): circles on the board across the
+  plan, known at the start (Algorithm 4 lines 4-5) or appearing while the arm moves.
+- ``goal_move`` (``configs/fig8b_goal_move.yaml``, Fig. 8b): the goal moves while the arm
+  moves; the smooth re-timing next to the paper's lines 17-18.
+- ``robustness`` (``configs/execution_robustness.yaml``): ``count`` random executions, the
+  goal moved by up to ``move_radius`` at a random time, holds in a fraction of them, pushes in
+  another (:func:`mtm_jax.execution.execute_batch`, ``chunk`` executions per call).
+
+Outputs, in a results store (:mod:`mtm_jax.tools.store`; another configuration's folder is
+refused), each written atomically: ``results.csv`` (one row per run), ``summary.json``
+(configuration, per-run metrics and events, outcome counts, timings, versions) and, for the
+first three experiments, the figures of :mod:`.plots` per run (``<run>_path.png``,
+``<run>_joints.png``, ``<run>_speed.png``, and ``<run>_render.png`` with ``MUJOCO_GL=egl`` or
+``osmesa``; skipped with a message where offscreen rendering does not work).
+
+Every run (figure experiments) or chunk of executions (robustness) is a verified part under
+``parts/``, so an interrupted run resumes where it stopped and a rerun reuses the parts.
+Run it with ``mtm execute CONFIG [--out DIR]`` or ``python -m experiments.execution CONFIG``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from pydantic import TypeAdapter
+
+from experiments.execution import compute as _compute
+from experiments.execution import plots as _plots
+from experiments.execution.compute import letter_on_board, robustness_outcomes
+from experiments.execution.config import DemoConfig, ExecutionConfig
+from mtm_jax.tools import report
+from mtm_jax.tools.config import ConfigError, load_yaml, validate
+from mtm_jax.tools.progress import Progress
+from mtm_jax.tools.store import (PartState, Store, canonical_hash, json_bytes, load_npz,
+                                 numbers_hash)
+
+
+def load_config(path):
+    """Parse and check an execution config (one of the models of :mod:`.config`).
+
+    Raises:
+        ConfigError: naming the file, the key path and what was expected.
+    """
+    return validate(TypeAdapter(ExecutionConfig), load_yaml(path), str(path))
+
+
+def _sources() -> list[Path]:
+    import kinematics
+
+    return [Path(_compute.__file__)] + sorted(Path(kinematics.__file__).parent.glob("*.py"))
+
+
+def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
+    """Run the experiment of ``config_path``; returns the output folder.
+
+    Args:
+        config_path: a YAML file (see the module docstring).
+        out_dir: output folder; ``None`` uses the config's ``out_dir`` (default
+            ``results/<name>``).
+        progress: as for :class:`mtm_jax.tools.progress.Progress` (``"off"`` for none).
+
+    Raises:
+        ConfigError: an invalid configuration (file, key path, expectation).
+        StoreError: the folder holds another configuration's results, or cannot be written.
+    """
+    t0 = time.perf_counter()
+    cfg = load_config(config_path)
+    out = Path(out_dir if out_dir is not None else cfg.output)
+    store = Store.open(out, kind="execute", config_hash=canonical_hash(cfg.settings()),
+                       info={"config": str(config_path)})
+    numbers = numbers_hash(cfg.settings(), sources=_sources())
+    demo = letter_on_board(cfg.demo)
+    sims = []
+
+    def sim():
+        if not sims:
+            from mtm_jax.execution import build_model
+
+            sims.append(build_model(cfg.robot))
+        return sims[0]
+
+    report.log(f"{cfg.name}: {cfg.experiment} on a simulated {cfg.robot}, demo {cfg.demo.shape} "
+               f"(T = {cfg.demo.samples}), {cfg.duration} s")
+    if cfg.experiment == "robustness":
+        names, records, extra, computed, parts = _robustness(cfg, store, numbers, demo, sim,
+                                                             progress)
+    else:
+        names, records, arrays, computed, parts = _figure_runs(cfg, store, numbers, demo, sim,
+                                                               progress)
+        extra = _figures(cfg, store, names, records, arrays, demo, sim)
+    rows = [_compute.row(n, r) for n, r in zip(names, records)]
+    for r in rows[:len(rows) if cfg.experiment != "robustness" else 0]:
+        report.log(f"  {r['run']}: {r['status']}, goal error {r['goal_error_mm']:.4f} mm, max "
+                   f"tracking error {r['max_tracking_error_mm']:.3f} mm")
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    report.write_table(store.path("results"), {k: [r.get(k) for r in rows] for k in columns},
+                       "csv")
+    if cfg.experiment == "robustness":
+        extra["outcomes"] = robustness_outcomes(rows)
+    seconds = time.perf_counter() - t0
+    summary = {"name": cfg.name, "experiment": cfg.experiment,
+               "config": cfg.model_dump(mode="json"), "config_file": str(config_path),
+               "runs": [{"run": n, **r} for n, r in zip(names, records)], **extra,
+               "parts_computed": computed, "parts_resumed": parts - computed,
+               "seconds": seconds, "versions": report.versions("mujoco")}
+    report.write_summary(store.path("summary.json"), summary)
+    report.log(f"{cfg.name}: {len(rows)} runs in {seconds:.1f} s ({computed} of {parts} parts "
+               "computed)")
+    return out
+
+
+def _check(store: Store, part: str, numbers: str, meta: dict | None = None) -> bool:
+    state = store.check(part, numbers=numbers, meta=meta)
+    if state not in (PartState.OK, PartState.MISSING):
+        report.log(f"{part} is {state.value}: recomputing it")
+    return state is PartState.OK
+
+
+def _figure_runs(cfg, store, numbers, demo, sim, progress):
+    runs = _compute.runs(cfg)
+    arrays, computed = {}, 0
+    with Progress(len(runs), cfg.name, "run", mode=progress) as bar:
+        for r in runs:
+            part = f"parts/{r.name}.{cfg.digest()}.npz"
+            if _check(store, part, numbers):
+                arrays[r.name] = load_npz(store.path(part))
+            else:
+                arrays[r.name] = _compute.compute_run(cfg, sim(), demo, r, arrays)
+                store.save_arrays(part, arrays[r.name], numbers=numbers)
+                computed += 1
+            bar.update(1)
+    names = [r.name for r in runs]
+    records = [json.loads(str(arrays[n]["record"])) for n in names]
+    return names, records, arrays, computed, len(runs)
+
+
+def _figures(cfg, store, names, records, arrays, demo, sim) -> dict:
+    from kinematics import poses_to_task
+
+    demo_x = poses_to_task(demo)[0]
+    files, note = [], None
+    report.log(f"{cfg.name}: writing the figures of {len(names)} runs")
+    for name, rec in zip(names, records):
+        files += _plots.figures(store.root, name, arrays[name], rec, demo_x)
+        if cfg.render and note is None:
+            note = _plots.render(store.path(f"{name}_render.png"), sim(), arrays[name])
+            if note is None:
+                files.append(f"{name}_render.png")
+            else:
+                report.log(f"  render skipped: {note}")  # a failed GL context is not retried
+    return {"figures": files, "render": "skipped: " + note if note else
+            ("off" if not cfg.render else "rendered")}
+
+
+def _robustness(cfg, store, numbers, demo, sim, progress):
+    import kinematics
+
+    items, stats = _compute.draws(cfg, kinematics.load_robot(cfg.robot), demo)
+    n, size = len(items), cfg.robustness.chunk
+    records, computed, parts = [], 0, 0
+    with Progress(n, cfg.name, "execution", mode=progress) as bar:
+        for first in range(0, n, size):
+            count = min(size, n - first)
+            part = f"parts/robustness_{first:05d}.{cfg.digest()}.json"
+            meta = {"first": first, "count": count}
+            if _check(store, part, numbers, meta):
+                records += json.loads(store.path(part).read_text())
+            else:
+                chunk = _compute.compute_chunk(cfg, sim(), demo, items[first:first + count])
+                store.save(part, json_bytes(chunk), numbers=numbers, meta=meta)
+                records += chunk
+                computed += 1
+            parts += 1
+            bar.update(count)
+    names = [f"run{i:03d}" for i in range(n)]
+    return names, records, dict(stats), computed, parts
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments.execution",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("config")
+    parser.add_argument("--out", default=None, help="output folder (default: out_dir)")
+    args = parser.parse_args(argv)
+    try:
+        print(f"results in {run(args.config, args.out)}")
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+__all__ = ["DemoConfig", "ExecutionConfig", "letter_on_board", "load_config", "main",
+           "robustness_outcomes", "run"]

@@ -1,0 +1,277 @@
+"""The execution experiments' computation: the scenario, the runs, and what each part keeps.
+
+The scenario: a Katana writes a LASA letter on a horizontal board (marker pointing down; the
+5-joint arm tracks position and tool axis) with :func:`mtm_jax.execution.execute`.
+
+- Figure experiments (generalization, obstacle, goal_move): a list of named runs
+  (:func:`runs`), each computed by :func:`compute_run` into the arrays its figures need
+  and a record (metrics, events, status and the extra table columns).
+- Robustness: :func:`draws` (deterministic for a seed, whatever the chunking), then
+  :func:`compute_chunk` for a range of executions (one ``execute_batch`` with the events and
+  one without, for the nominal peaks), into one record per execution.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import NamedTuple
+
+import numpy as np
+
+from experiments.execution.config import DemoConfig
+
+MASK = "position+axis"
+
+
+# --------------------------------------------------------------------------- scenario
+
+def letter_on_board(cfg: DemoConfig) -> np.ndarray:
+    """``(T, 4, 4)`` TCP poses of the LASA letter on the board, marker pointing down."""
+    from mtm_jax.data import load_lasa
+
+    xy = load_lasa(cfg.shape, resample=cfg.samples).positions[cfg.index]
+    xy = (xy - xy.mean(0)) / np.ptp(xy, 0).max() * cfg.size
+    poses = np.tile(np.diag([1.0, -1.0, -1.0, 1.0]), (cfg.samples, 1, 1))
+    poses[:, 0, 3] = cfg.center[0] + xy[:, 1]
+    poses[:, 1, 3] = cfg.center[1] + xy[:, 0]
+    poses[:, 2, 3] = cfg.board_z
+    return poses
+
+
+def shifted(pose: np.ndarray, dxy) -> np.ndarray:
+    """``pose`` moved by ``dxy`` (m) in the board plane."""
+    out = pose.copy()
+    out[:2, 3] += dxy
+    return out
+
+
+def _disk(rng: np.random.Generator, radius: float) -> np.ndarray:
+    angle = rng.uniform(0.0, 2.0 * np.pi)
+    return radius * np.sqrt(rng.uniform()) * np.array([np.cos(angle), np.sin(angle)])
+
+
+def _reachable(robot, poses: np.ndarray) -> np.ndarray:
+    res = robot.ik(poses, mask=MASK, restarts=64, position_tolerance=1e-6,
+                   rotation_tolerance=1e-5)
+    return np.asarray(res.success)
+
+
+# --------------------------------------------------------------------------- records
+
+def record(log, extra: dict | None = None) -> dict:
+    """What the table and the summary keep of one execution (JSON-able)."""
+    from mtm_jax.results import Status
+
+    return {"status": int(log.status), "status_short": Status(log.status).short,
+            "metrics": {k: _plain(v) for k, v in log.metrics.items()},
+            "events": [{k: _plain(v) for k, v in e._asdict().items()} for e in log.events],
+            "extra": {k: _plain(v) for k, v in (extra or {}).items()}}
+
+
+def row(name: str, rec: dict) -> dict:
+    """One row of ``results.csv`` (lengths in mm where the column says so)."""
+    m = rec["metrics"]
+    return {"run": name, **rec["extra"], "status": rec["status_short"],
+            "goal_error_mm": 1e3 * m["goal_error"],
+            "max_tracking_error_mm": 1e3 * m["max_tracking_error"],
+            "path_deviation_mm": 1e3 * m["path_deviation"],
+            "deviation_from_initial_plan_mm": 1e3 * m["deviation_from_initial_plan"],
+            "time_to_goal_s": _nan(m["time_to_goal"]), "peak_tcp_speed": m["peak_tcp_speed"],
+            "peak_tcp_acceleration": m["peak_tcp_acceleration"],
+            "ik_failures": m["ik_failures"], "joint_limit_steps": m["joint_limit_steps"],
+            "max_qd_ref_jump": m["max_qd_ref_jump"],
+            "events_not_applied": m["events_not_applied"]}
+
+
+def _plain(v):
+    if isinstance(v, (np.floating, float)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, (np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _nan(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def robustness_outcomes(rows: list[dict]) -> dict:
+    """The outcome counts of the robustness table (README)."""
+    n = len(rows)
+    clean = [r for r in rows if r["ik_failures"] == 0]
+    return {
+        "executions": n,
+        "within_0.1mm_of_goal": sum(r["goal_error_mm"] < 0.1 for r in rows),
+        "executions_with_ik_failures": n - len(clean),
+        "ik_failures_total": sum(r["ik_failures"] for r in rows),
+        "without_ik_failures_within_0.1mm": sum(r["goal_error_mm"] < 0.1 for r in clean),
+        "without_ik_failures_at_a_joint_limit": sum(r["joint_limit_steps"] > 0 for r in clean),
+        "any_joint_limit_steps": sum(r["joint_limit_steps"] > 0 for r in rows),
+        "events_not_applied": sum(r["events_not_applied"] for r in rows),
+        "with_hold": sum(r["hold_s"] > 0 for r in rows),
+        "with_push": sum(r["push_N"] > 0 for r in rows),
+        "max_goal_error_mm": max(r["goal_error_mm"] for r in rows),
+        "median_max_tracking_error_mm": float(np.median([r["max_tracking_error_mm"]
+                                                         for r in rows])),
+        "max_release_speed_ratio": max((r.get("release_speed_ratio") or 0.0 for r in rows),
+                                       default=0.0),
+        "max_acceleration_vs_nominal": max(r["acceleration_vs_nominal"] for r in rows),
+        "max_time_to_goal_s": float(np.nanmax([r["time_to_goal_s"] for r in rows])),
+        "never_within_1mm": sum(not np.isfinite(r["time_to_goal_s"]) for r in rows),
+    }
+
+
+# --------------------------------------------------------------------------- figure runs
+
+class Run(NamedTuple):
+    """One run of a figure experiment: its ``name`` (``<query>`` or ``<query>_<kind>``), its
+    query, and its ``kind``: ``"plain"``, ``"free"``/``"obstacle"``, ``"nominal"`` or a
+    re-timing mode."""
+
+    name: str
+    query: object
+    kind: str
+
+
+def runs(cfg) -> list[Run]:
+    """The runs of a figure experiment, in the order they are computed (a run may use an
+    earlier one: the obstacle run places its circles on the free run's plan)."""
+    out = []
+    for q in cfg.queries:
+        if cfg.experiment == "generalization":
+            out.append(Run(q.name, q, "plain"))
+        elif cfg.experiment == "obstacle":
+            out += [Run(f"{q.name}_free", q, "free"), Run(f"{q.name}_obstacle", q, "obstacle")]
+        else:
+            out += [Run(f"{q.name}_nominal", q, "nominal")] + [
+                Run(f"{q.name}_{mode}", q, mode) for mode in cfg.retime]
+    return out
+
+
+def log_arrays(log) -> dict[str, np.ndarray]:
+    """The arrays of one log that its figures and the render need."""
+    return {"t": log.t, "q": log.q, "q_ref": log.q_ref, "tcp": log.tcp[:, :3, 3],
+            "tcp_ref": log.tcp_ref[:, :3, 3], "tcp_vel": log.tcp_vel, "plan": log.plan,
+            "plan_initial": log.plan_initial}
+
+
+def _circles(cfg, obstacles, plan: np.ndarray):
+    import mtm_jax
+
+    t = plan.shape[0]
+    centres = [plan[round(o.at * (t - 1)), :2] + np.asarray(o.offset) for o in obstacles]
+    return mtm_jax.Spheres(np.array(centres), np.array([o.radius for o in obstacles]))
+
+
+def compute_run(cfg, sim, demo: np.ndarray, run: Run, earlier: dict) -> dict:
+    """One run of a figure experiment: :func:`log_arrays` plus ``record`` (a JSON string of
+    :func:`record`) and, for an obstacle run, ``centers``/``radii`` of its circles.
+
+    Args:
+        earlier: ``{name: arrays}`` of the runs before it (see :func:`runs`).
+    """
+    from mtm_jax.execution import GoalMove, ObstacleAppears, execute
+
+    query = run.query
+    start, goal = shifted(demo[0], query.start), shifted(demo[-1], query.goal)
+    extra, arrays = {}, {}
+    if run.kind in ("plain", "free", "nominal"):
+        log = execute(sim, demo, start, goal, cfg.duration)
+    elif run.kind == "obstacle":
+        plan = earlier[f"{query.name}_free"]["plan"]
+        known = [o for o in cfg.obstacles if o.appears is None]
+        later = [o for o in cfg.obstacles if o.appears is not None]
+        events = [ObstacleAppears(o.appears, _circles(cfg, [o], plan)) for o in later]
+        log = execute(sim, demo, start, goal, cfg.duration, obstacle_dims=(0, 1),
+                      obstacles=_circles(cfg, known, plan) if known else None, events=events)
+        spheres = _circles(cfg, list(cfg.obstacles), plan)
+        centres, radii = np.asarray(spheres.centers), np.asarray(spheres.radii)
+        clearance = np.min(np.linalg.norm(log.tcp[:, None, :2, 3] - centres, axis=2) - radii)
+        extra["clearance_mm"] = 1e3 * float(clearance)
+        arrays.update(centers=centres, radii=radii)
+    else:  # goal_move, one re-timing mode
+        events, g = [], goal
+        for move in cfg.goal_moves:
+            g = shifted(g, move.shift)
+            events.append(GoalMove(move.t, g))
+        log = execute(sim, demo, start, goal, cfg.duration, events=events, retime=run.kind)
+        nominal = json.loads(str(earlier[f"{query.name}_nominal"]["record"]))
+        extra["acceleration_vs_nominal"] = (log.metrics["peak_tcp_acceleration"]
+                                            / nominal["metrics"]["peak_tcp_acceleration"])
+    arrays.update(log_arrays(log))
+    arrays["record"] = np.array(json.dumps(record(log, extra)))
+    return arrays
+
+
+# --------------------------------------------------------------------------- robustness
+
+def draws(cfg, robot, demo: np.ndarray) -> tuple[list, dict]:
+    """The robustness run's executions, drawn in order from ``robustness.seed``: draws whose
+    start, goal or moved goal the arm cannot reach are counted and drawn again.
+
+    Returns:
+        ``([(start, goal, events, extra)] * count, {"drawn", "unreachable_draws"})``;
+        ``extra`` holds the table's columns of the draw (and ``_release``, the hold's end).
+    """
+    from mtm_jax.execution import GoalMove, Hold, Push
+
+    rc, d = cfg.robustness, cfg.duration
+    rng = np.random.default_rng(rc.seed)
+    out = []
+    drawn = unreachable = 0
+    while len(out) < rc.count:
+        drawn += 1
+        start = shifted(demo[0], _disk(rng, rc.start_radius))
+        goal = shifted(demo[-1], _disk(rng, rc.goal_radius))
+        moved = shifted(goal, _disk(rng, rc.move_radius))
+        if not _reachable(robot, np.stack([start, goal, moved])).all():
+            unreachable += 1
+            continue
+        t_move = float(rng.uniform(*rc.move_time) * d)
+        ev = [GoalMove(t_move, moved)]
+        extra = {"move_mm": 1e3 * float(np.linalg.norm(moved[:2, 3] - goal[:2, 3])),
+                 "move_t": t_move, "hold_s": 0.0, "push_N": 0.0}
+        if rng.uniform() < rc.hold_fraction:
+            length = float(rng.uniform(*rc.hold_length))
+            t0 = float(rng.uniform(0.05 * d, d - length))
+            ev.append(Hold(t0, t0 + length))
+            extra.update(hold_s=length, _release=t0 + length)
+        if rng.uniform() < rc.push_fraction:
+            length = float(rng.uniform(*rc.push_length))
+            t0 = float(rng.uniform(0.05 * d, d - length))
+            f = rng.normal(size=3)
+            f *= rng.uniform(*rc.push_force) / np.linalg.norm(f)
+            ev.append(Push(t0, t0 + length, f))
+            extra.update(push_N=float(np.linalg.norm(f)))
+        out.append((start, goal, ev, extra))
+    return out, {"drawn": drawn, "unreachable_draws": unreachable}
+
+
+def compute_chunk(cfg, sim, demo: np.ndarray, chunk: list) -> list[dict]:
+    """The records of a chunk of :func:`draws` (one ``execute_batch`` with the events, one
+    without: the nominal peaks that the release speed and the acceleration are compared
+    with)."""
+    from mtm_jax.execution import execute_batch
+
+    starts = np.stack([c[0] for c in chunk])
+    goals = np.stack([c[1] for c in chunk])
+    logs = execute_batch(sim, demo, starts, goals, cfg.duration, events=[c[2] for c in chunk])
+    nominal = execute_batch(sim, demo, starts, goals, cfg.duration)
+    out = []
+    for log, nom, (_, _, _, extra) in zip(logs, nominal, chunk):
+        extra = dict(extra)
+        release = extra.pop("_release", None)
+        extra["release_speed_ratio"] = None
+        if release is not None:
+            speed = np.linalg.norm(log.tcp_vel[log.t >= release], axis=1)
+            extra["release_speed_ratio"] = float(speed.max() / nom.metrics["peak_tcp_speed"])
+        extra["acceleration_vs_nominal"] = (log.metrics["peak_tcp_acceleration"]
+                                            / nom.metrics["peak_tcp_acceleration"])
+        out.append(record(log, extra))
+    return out
+
+
+__all__ = ["Run", "compute_chunk", "compute_run", "draws", "letter_on_board", "log_arrays",
+           "record", "robustness_outcomes", "row", "runs", "shifted"]

@@ -1,0 +1,239 @@
+"""The execution experiments' configuration: one model per experiment, chosen by
+``experiment:`` (``configs/fig7_generalization.yaml``, ``fig8a_obstacle.yaml``,
+``fig8b_goal_move.yaml`` and ``execution_robustness.yaml`` show every key)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional
+
+from pydantic import Field, WithJsonSchema, WrapValidator, model_validator
+
+from mtm_jax.tools.config import Bool, Choice, Float, Int, Model, Str, fail, variants
+from mtm_jax.tools.config._base import show, suggest
+from mtm_jax.tools.store import canonical_hash
+
+
+def _vector(size: int, description: str | None = None):
+    """A list of ``size`` finite numbers: a tuple of floats."""
+
+    def check(v, handler):
+        if not isinstance(v, (list, tuple)) or len(v) != size:
+            raise fail(f"expected a list of {size} numbers, got {show(v)}")
+        out = []
+        for i, item in enumerate(v):
+            if isinstance(item, bool) or not isinstance(item, (int, float)) \
+                    or not abs(float(item)) < float("inf"):
+                raise fail(f"expected a finite number, got {show(item)}", i)
+            out.append(float(item))
+        return tuple(out)
+
+    return Annotated[tuple[float, ...], Field(description=description), WrapValidator(check),
+                     WithJsonSchema({"type": "array", "items": {"type": "number"},
+                                     "minItems": size, "maxItems": size})]
+
+
+def _range(lo: float, hi: float | None = None, description: str | None = None):
+    """``[low, high]``, ``lo <= low <= high (<= hi)``: a pair of floats."""
+    where = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+
+    def check(v, handler):
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise fail(f"expected a list [low, high], got {show(v)}")
+        out = []
+        for i, item in enumerate(v):
+            if isinstance(item, bool) or not isinstance(item, (int, float)) or not (
+                    lo <= item and (hi is None or item <= hi)):
+                raise fail(f"expected a number in {where}, got {show(item)}", i)
+            out.append(float(item))
+        if out[1] < out[0]:
+            raise fail(f"expected [low, high] with low <= high, got {show(v)}")
+        return tuple(out)
+
+    item = {"type": "number", "minimum": lo} | ({"maximum": hi} if hi is not None else {})
+    return Annotated[tuple[float, float], Field(description=description), WrapValidator(check),
+                     WithJsonSchema({"type": "array", "items": item, "minItems": 2,
+                                     "maxItems": 2})]
+
+
+def _lasa_shape(v, handler):
+    from mtm_jax.data import lasa_shapes
+
+    available = lasa_shapes()
+    if not isinstance(v, str) or v not in available:
+        close = suggest(v, available) if isinstance(v, str) else None
+        hint = f" (did you mean {close!r}?)" if close else ""
+        raise fail(f"expected a LASA shape name{hint}; available: {', '.join(available)}, "
+                   f"got {show(v)}")
+    return v
+
+
+LasaShape = Annotated[str, WrapValidator(_lasa_shape), WithJsonSchema({"type": "string"})]
+
+Vec2 = _vector(2, "m, in the board plane (x, y)")
+
+
+class DemoConfig(Model):
+    """The demo: a LASA shape drawn on a horizontal board under the Katana's shoulder, marker
+    pointing down."""
+
+    shape: LasaShape = "Sshape"
+    index: Int(ge=0, le=6, description="which of the shape's 7 demos") = 0
+    samples: Int(ge=8, description="T: the demo resampled to this many samples") = 200
+    size: Float(gt=0.0, description="m: the letter's larger extent") = 0.12
+    center: _vector(2, "m: the letter's centre on the board (x, y)") = (0.22, 0.0)
+    board_z: Float(description="m: height of the board in the base frame") = -0.12
+
+
+class Query(Model):
+    """One run: start and goal offsets (m, in the board plane) from the demo's ends."""
+
+    name: Str
+    start: Vec2 = (0.0, 0.0)
+    goal: Vec2 = (0.0, 0.0)
+
+
+class ObstacleSpec(Model):
+    """A circle on the board: its centre at the nominal plan's sample ``at`` (a fraction of T)
+    plus ``offset``; ``appears``: None = known at the start, else the time (s) it appears."""
+
+    at: Float(ge=0.0, le=1.0) = 0.5
+    offset: Vec2 = (0.0, 0.0)
+    radius: Float(gt=0.0, description="m") = 0.012
+    appears: Optional[Float(ge=0.0, description="s")] = None
+
+
+class GoalMoveSpec(Model):
+    """The goal moves at ``t`` (s) by ``shift`` (m, in the board plane)."""
+
+    t: Float(ge=0.0, description="s")
+    shift: Vec2
+
+
+class RobustnessSpec(Model):
+    """``count`` random executions: starts and goals within the radii of the demo's ends, the
+    goal moved by up to ``move_radius`` at a random time (fractions ``move_time`` of the
+    duration), holds in ``hold_fraction`` of them, pushes in ``push_fraction``."""
+
+    count: Int(ge=1) = 100
+    seed: Int(ge=0) = 0
+    start_radius: Float(ge=0.0, description="m") = 0.02
+    goal_radius: Float(ge=0.0, description="m") = 0.02
+    move_radius: Float(ge=0.0, description="m") = 0.03
+    move_time: _range(0.0, 1.0, "fractions of the duration") = (0.1, 0.9)
+    hold_fraction: Float(ge=0.0, le=1.0) = 0.5
+    hold_length: _range(0.0, None, "s") = (0.2, 0.6)
+    push_fraction: Float(ge=0.0, le=1.0) = 0.25
+    push_length: _range(0.0, None, "s") = (0.1, 0.3)
+    push_force: _range(0.0, None, "N") = (2.0, 10.0)
+    chunk: Int(ge=1, description="executions per resumable part (one execute_batch call); "
+                                 "does not change the results") = 20
+
+
+class _Common(Model):
+    name: Str
+    robot: Choice("katana", description="the simulated arm") = "katana"
+    demo: DemoConfig = Field(default_factory=DemoConfig)
+    duration: Float(gt=0.0, description="s: the desired motion time") = 4.0
+    render: Bool = True
+    out_dir: Optional[Str] = None
+
+    @property
+    def output(self) -> str:
+        """The output folder: ``out_dir``, else ``results/<name>``."""
+        return self.out_dir or f"results/{self.name}"
+
+    def settings(self) -> dict:
+        """What changes the results (not the name, the figures, the output folder or how
+        the robustness run is cut into parts)."""
+        out = self.model_dump(mode="json", exclude={"name", "render", "out_dir"})
+        out.get("robustness", {}).pop("chunk", None)
+        return out
+
+    def digest(self) -> str:
+        """A short hash of :meth:`settings` (names the parts)."""
+        return canonical_hash(self.settings())[:16]
+
+
+def _distinct_names(queries) -> None:
+    seen = set()
+    for i, q in enumerate(queries):
+        if q.name in seen:
+            raise fail(f"expected distinct query names, got {show(q.name)} twice",
+                       "queries", i, "name")
+        seen.add(q.name)
+
+
+Queries = Annotated[tuple[Query, ...], Field(min_length=1)]
+
+
+class GeneralizationConfig(_Common):
+    """Paper Fig. 7: the demo reproduced from new starts and goals."""
+
+    experiment: Literal["generalization"] = "generalization"
+    queries: Queries = (Query(name="demo"),)
+
+    @model_validator(mode="after")
+    def _names(self):
+        _distinct_names(self.queries)
+        return self
+
+
+class ObstacleConfig(_Common):
+    """Paper Fig. 8a: circles on the board across the plan, known at the start (Algorithm 4
+    lines 4-5) or appearing while the arm moves."""
+
+    experiment: Literal["obstacle"] = "obstacle"
+    queries: Queries = (Query(name="demo"),)
+    obstacles: tuple[ObstacleSpec, ...] = ()
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if not self.obstacles:
+            raise fail("experiment 'obstacle' needs at least one entry in obstacles",
+                       "obstacles")
+        for i, o in enumerate(self.obstacles):
+            if o.appears is not None and o.appears > self.duration:
+                raise fail(f"expected a time in [0, duration = {self.duration}] s, got "
+                           f"{o.appears}", "obstacles", i, "appears")
+        _distinct_names(self.queries)
+        return self
+
+
+class GoalMoveConfig(_Common):
+    """Paper Fig. 8b: the goal moves while the arm moves; each re-timing mode in
+    ``retime`` is run (``smooth``: C2; ``paper``: lines 17-18 as printed)."""
+
+    experiment: Literal["goal_move"] = "goal_move"
+    queries: Queries = (Query(name="demo"),)
+    goal_moves: tuple[GoalMoveSpec, ...] = ()
+    retime: tuple[Choice("smooth", "paper"), ...] = ("smooth",)
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if not self.goal_moves:
+            raise fail("experiment 'goal_move' needs at least one entry in goal_moves",
+                       "goal_moves")
+        for i, g in enumerate(self.goal_moves):
+            if g.t > self.duration:
+                raise fail(f"expected a time in [0, duration = {self.duration}] s, got {g.t}",
+                           "goal_moves", i, "t")
+        if not self.retime or len(set(self.retime)) != len(self.retime):
+            raise fail(f"expected distinct modes among smooth, paper, got "
+                       f"{show(list(self.retime))}", "retime")
+        _distinct_names(self.queries)
+        return self
+
+
+class RobustnessConfig(_Common):
+    """The randomized robustness run (issue #9)."""
+
+    experiment: Literal["robustness"] = "robustness"
+    robustness: RobustnessSpec = Field(default_factory=RobustnessSpec)
+
+
+ExecutionConfig = variants("experiment", GeneralizationConfig, ObstacleConfig, GoalMoveConfig,
+                           RobustnessConfig)
+
+__all__ = ["DemoConfig", "ExecutionConfig", "GeneralizationConfig", "GoalMoveConfig",
+           "GoalMoveSpec", "ObstacleConfig", "ObstacleSpec", "Query", "RobustnessConfig",
+           "RobustnessSpec"]
