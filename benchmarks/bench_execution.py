@@ -8,8 +8,8 @@ query) and a batch of ``--batch`` executions (the randomized robustness workload
   does (plan, IK, reference, controller, events, log and metrics), and the loop alone;
 - ``execute_batch``: env-steps per second, at 1 and 2 rollout threads;
 - the baselines on the same model, same number of steps: ``mj_step`` in a Python loop with a
-  constant control (one arm), and ``mujoco.rollout`` of the whole batch open loop in chunks of
-  10 steps (what the executor's physics costs);
+  constant control (one arm), and ``mujoco.rollout`` of the whole batch open loop (what the
+  executor's physics costs) in chunks of 10 steps and of ``FREE_STEPS``, on 1 and 2 threads;
 
 and prints the ratios. Times are the best of ``--repeat`` runs after a warm-up (compilation
 excluded); the machine is shared, so compare the ratios, not the absolute numbers.
@@ -21,7 +21,6 @@ excluded); the machine is shared, so compare the ratios, not the absolute number
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -39,6 +38,7 @@ from experiments.execution import load_config, letter_on_board  # noqa: E402
 from mtm_jax.execution import (ExecuteOptions, GoalMove, Hold, Push, build_model,  # noqa: E402
                                execute, execute_batch)
 from mtm_jax.execution.model import CONTROL_SPEC  # noqa: E402
+from mtm_jax.tools.store import json_bytes, write_bytes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -140,35 +140,45 @@ def main(argv=None) -> int:
                                                       env_steps / t}
         print(f"execute_batch ({args.batch} executions, events; {threads} thread(s)): "
               f"{env_steps} env-steps in {t:.2f} s = {env_steps / t:,.0f} env-steps/s")
-    # Bare rollout of the same batch and number of steps, chunks of 10 steps.
-    nstep = 10
-    n_chunks = int(np.ceil(max(len(lg.t) for lg in logs) / nstep))
+    # Bare rollout of the same batch and number of steps: what the executor's physics costs.
+    # The executor rolls out free executions in chunks of up to FREE_STEPS steps and ticking
+    # ones in chunks of 10: chunks of 10 and of FREE_STEPS, one and two threads.
+    from mtm_jax.execution._engine import FREE_STEPS
+
     state0 = np.stack([sim.state_at_rest(lg.q[0]) for lg in logs])
-    control = np.zeros((args.batch, nstep, sim.control_size))
-    control[:, :, sim.control["ctrl"]] = state0[:, None, 1:1 + sim.dof]
-    datas = [mujoco.MjData(sim.model)]
-    with rollout.Rollout(nthread=0) as pool:
-        def bare_rollout():
-            st = state0.copy()
-            states = np.empty((args.batch, nstep, sim.state_size))
-            sens = np.empty((args.batch, nstep, sim.model.nsensordata))
-            for _ in range(n_chunks):
-                pool.rollout([sim.model] * args.batch, datas, st, control,
-                             control_spec=CONTROL_SPEC, skip_checks=True, nstep=nstep,
-                             state=states, sensordata=sens)
-                st = states[:, -1].copy()
-        t_roll = _best(bare_rollout, args.repeat)
-    roll_steps = args.batch * n_chunks * nstep
+    longest = max(len(lg.t) for lg in logs)
+    out["bare_rollout"] = {}
+    for nstep in (10, FREE_STEPS):
+        n_chunks = int(np.ceil(longest / nstep))
+        control = np.zeros((args.batch, nstep, sim.control_size))
+        control[:, :, sim.control["ctrl"]] = state0[:, None, 1:1 + sim.dof]
+        for threads in (1, 2):
+            datas = [mujoco.MjData(sim.model) for _ in range(threads)]
+            with rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+                def bare_rollout():
+                    st = state0.copy()
+                    states = np.empty((args.batch, nstep, sim.state_size))
+                    sens = np.empty((args.batch, nstep, sim.model.nsensordata))
+                    for _ in range(n_chunks):
+                        pool.rollout([sim.model] * args.batch, datas, st, control,
+                                     control_spec=CONTROL_SPEC, skip_checks=True, nstep=nstep,
+                                     state=states, sensordata=sens)
+                        st = states[:, -1].copy()
+                t_roll = _best(bare_rollout, args.repeat)
+            roll_steps = args.batch * n_chunks * nstep
+            out["bare_rollout"][f"chunks_{nstep}_threads_{threads}"] = {
+                "env_steps": roll_steps, "seconds": t_roll,
+                "env_steps_per_s": roll_steps / t_roll}
+            print(f"bare mujoco.rollout (same batch, open loop, chunks of {nstep}, {threads} "
+                  f"thread(s)): {roll_steps / t_roll:,.0f} env-steps/s")
     best_batch = max(v["env_steps_per_s"] for k, v in out["execute_batch"].items()
                      if k.startswith("threads"))
-    out["bare_rollout"] = {"env_steps": roll_steps, "seconds": t_roll,
-                           "env_steps_per_s": roll_steps / t_roll}
-    out["execute_batch"]["ratio_to_bare_rollout"] = best_batch / (roll_steps / t_roll)
-    print(f"bare mujoco.rollout (same batch, open loop, chunks of {nstep}, 1 thread): "
-          f"{roll_steps / t_roll:,.0f} env-steps/s; execute_batch (best) runs at "
-          f"{best_batch / (roll_steps / t_roll):.2f}x its speed")
+    best_bare = max(v["env_steps_per_s"] for v in out["bare_rollout"].values())
+    out["execute_batch"]["ratio_to_bare_rollout"] = best_batch / best_bare
+    print(f"execute_batch (best) runs at {best_batch / best_bare:.2f}x the fastest bare "
+          f"rollout ({best_batch:,.0f} vs {best_bare:,.0f} env-steps/s)")
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+        write_bytes(args.json, json_bytes(out))
     return 0
 
 
