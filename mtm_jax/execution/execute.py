@@ -97,7 +97,8 @@ def execute(sim: SimRobot, demo, start, goal, duration: float, mask: str = "posi
             reference's velocity jumps at a re-plan).
         q_start: ``(J,)`` the joints the arm starts at (they must reach ``start`` within the IK
             tolerances; this chooses the IK branch), or None: the IK of ``start`` farthest from
-            the joint limits (of 16 random starts, ``options.seed``).
+            the joint limits among the distinct solutions from 64 random starts (the branch
+            search of :meth:`kinematics.Robot.ik_trajectory` on the start, ``options.seed``).
         obstacle_dims: the task dimensions the spheres live in, a subset of ``(0, 1, 2)``
             (x, y, z of the TCP); ``(0, 1)`` avoids circles in the x-y plane (e.g. on a board).
         options: :class:`ExecuteOptions`.
@@ -123,9 +124,12 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
                   ) -> list[ExecutionLog]:
     """Many executions at once: :func:`execute` for ``B`` starts and goals.
 
-    The executions are simulated together (one ``mujoco.rollout`` per chunk of steps for all
-    of them, ``options.threads`` threads); each has its own events. The initial plans and IK
-    are solved in one batched call.
+    Each execution gives what :func:`execute` gives it alone (its own clock, supervisor
+    ticks and events; nothing depends on the rest of the batch). They are simulated together
+    (``mujoco.rollout`` on ``options.threads`` threads, each execution in chunks up to its
+    next event while it tracks well, tick by tick while it is held, pushed or behind; see
+    :mod:`mtm_jax.execution._engine`); the initial plans and IK are solved in one batched
+    call, and the re-plans of up to 16 executions together.
 
     Args:
         demo: ``(T, 4, 4)`` shared, or ``(B, T, 4, 4)``.
@@ -134,9 +138,9 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         events: None, or a sequence of ``B`` event sequences.
         obstacles: None, one :class:`mtm_jax.Spheres` for all, or a sequence of ``B``
             (Spheres or None).
-        q_starts: None or ``(B, J)``, as ``q_start`` in :func:`execute`. Without it each
-            query's start joints are solved on their own (the same as :func:`execute` gives,
-            whatever else is in the batch).
+        q_starts: None or ``(B, J)``, as ``q_start`` in :func:`execute`. Without it the start
+            joints of every query come from one batched branch search with the same seed for
+            each (the same as :func:`execute` gives, whatever else is in the batch).
         sim, mask, retime, obstacle_dims, options: as in :func:`execute`.
 
     Returns:
