@@ -126,7 +126,8 @@ class Robot:
         q = self._check_q(q, "q", within_limits=False)
         if q.size == 0:
             return np.zeros(q.shape[:-1] + (4, 4))
-        return np.array(self._fk(jnp.asarray(q)))  # writable, unlike a view of a JAX array
+        # numpy straight into the jitted function (a separate jnp.asarray costs a dispatch)
+        return np.array(self._fk(q))  # writable, unlike a view of a JAX array
 
     # ------------------------------------------------------------------ inverse kinematics
     @numpy_boundary
@@ -444,7 +445,7 @@ class Robot:
     def _run(self, solve, targets: np.ndarray, q0: np.ndarray) -> IKResult:
         """Solve ``(N, 4, 4)`` from ``(N, n)`` in chunks of a fixed size (the last chunk padded),
         so that calls of any size reuse one compiled program. Call inside x64."""
-        return _chunked(lambda t, q: solve(jnp.asarray(t), jnp.asarray(q)), targets, q0,
+        return _chunked(solve, targets, q0,
                         _CHUNK, self.dof)
 
     def _rollout(self, cfg: IKConfig, targets: np.ndarray, q0: np.ndarray, prm
@@ -458,7 +459,7 @@ class Robot:
         jitted = self._solvers[key]
         R = targets.shape[0]
         size = _ROLLOUT_SMALL if R <= _ROLLOUT_SMALL else _ROLLOUT_CHUNK
-        return _chunked(lambda t, q: jitted(jnp.asarray(t), jnp.asarray(q), prm), targets, q0,
+        return _chunked(lambda t, q: jitted(t, q, prm), targets, q0,
                         size, self.dof)
 
     def _check_q(self, q, name: str, within_limits: bool) -> np.ndarray:

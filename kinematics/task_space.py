@@ -112,7 +112,7 @@ def poses_to_task(poses, reference=None) -> tuple[np.ndarray, np.ndarray]:
     relative = np.swapaxes(reference, -1, -2) @ poses[..., :3, :3]
     if poses.shape[-3] == 0:
         return np.zeros(poses.shape[:-2] + (6,)), reference
-    r = np.asarray(_relative_task(jnp.asarray(relative)))
+    r = np.asarray(_relative_task(relative))
     return np.concatenate([poses[..., :3, 3], r], axis=-1), reference
 
 
@@ -131,7 +131,7 @@ def task_to_poses(x, reference) -> np.ndarray:
     if not np.all(np.isfinite(x)):
         raise ValueError(f"x has non-finite entries at {np.argwhere(~np.isfinite(x))[0].tolist()}")
     reference = _check_reference(reference)
-    R = np.asarray(_exp(jnp.asarray(x[..., 3:])))
+    R = np.asarray(_exp(np.ascontiguousarray(x[..., 3:])))
     out = np.zeros(x.shape[:-1] + (4, 4))
     out[..., :3, :3] = reference @ R
     out[..., :3, 3] = x[..., :3]

@@ -75,18 +75,19 @@ def _path_distance(points: np.ndarray, sample: np.ndarray, path: np.ndarray,
     be, never less than the distance to the whole polyline."""
     t = path.shape[0]
     step = np.diff(path, axis=0)  # (T - 1, 3)
-    # Per segment: start (3), direction (3), squared length (1), gathered once per shift.
-    table = np.concatenate([path[:-1], step, np.maximum(np.sum(step * step, axis=1),
-                                                        1e-300)[:, None]], axis=1)
-    base = np.clip(np.floor(sample).astype(np.int64), 0, t - 2)
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    length2 = np.maximum(np.sum(step * step, axis=1), 1e-300)
+    inverse = 1.0 / length2
+    ax, ay, az = (np.ascontiguousarray(path[:-1, c]) for c in range(3))
+    sx, sy, sz = (np.ascontiguousarray(step[:, c]) for c in range(3))
+    x, y, z = (np.ascontiguousarray(points[:, c]) for c in range(3))
+    base = np.floor(sample).astype(np.int64)
     best = np.full(points.shape[0], np.inf)
-    for shift in range(-window, window + 1):  # one segment per point at a time
-        g = table[np.clip(base + shift, 0, t - 2)]
-        rx, ry, rz = x - g[:, 0], y - g[:, 1], z - g[:, 2]
-        along = rx * g[:, 3] + ry * g[:, 4] + rz * g[:, 5]
-        u = np.clip(along / g[:, 6], 0.0, 1.0)
-        d2 = rx * rx + ry * ry + rz * rz - 2.0 * u * along + u * u * g[:, 6]
+    for shift in range(-window, window + 1):  # one segment per point at a time, (N,) arrays
+        seg = np.clip(base + shift, 0, t - 2)
+        rx, ry, rz = x - ax.take(seg), y - ay.take(seg), z - az.take(seg)
+        along = rx * sx.take(seg) + ry * sy.take(seg) + rz * sz.take(seg)
+        u = np.clip(along * inverse.take(seg), 0.0, 1.0)
+        d2 = rx * rx + ry * ry + rz * rz - u * (2.0 * along - u * length2.take(seg))
         np.minimum(best, d2, out=best)
     return np.sqrt(np.maximum(best, 0.0))
 
