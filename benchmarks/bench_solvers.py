@@ -70,7 +70,12 @@ def lasa_queries(t: int, b: int, seed: int):
     return demos, starts, goals, lower, upper
 
 
-def clarabel_loop(demos, starts, goals, lower, upper):
+def clarabel_loop(demos, starts, goals, lower, upper, statuses=None):
+    """Clarabel at its default settings, one problem at a time. Its answers are off by up to
+    ~0.5 x demo range here although it reports Solved/AlmostSolved: the Hessian D2'D2 has a
+    condition number ~T^4 (1e9 at T = 200), and the duality-gap test is relative to an
+    objective of size ||D2 demo||^2, so a flat valley ends the search early. Each status is
+    appended to ``statuses`` when given."""
     import clarabel
     import scipy.sparse as sp
 
@@ -94,6 +99,8 @@ def clarabel_loop(demos, starts, goals, lower, upper):
             bcon = np.concatenate([hi[up], -lo[dn]])
             sol = clarabel.DefaultSolver(p, -(a.T @ rhs), acon, bcon,
                                          [clarabel.NonnegativeConeT(len(bcon))], settings).solve()
+            if statuses is not None:
+                statuses.append(str(sol.status))
             out[i, 1:-1, j] = np.asarray(sol.x)
             out[i, 0, j], out[i, -1, j] = starts[i, j], goals[i, j]
     return out
@@ -126,6 +133,7 @@ def run_bounded(name, t, b, subset, args, results):
         run_traced(row, demos, starts, goals, lower, upper, t_exact, args)
     k = min(subset, b)
     sub = tuple(a[:k] for a in (demos, starts, goals, lower, upper))
+    clarabel_statuses: list[str] = []
     err = lambda x: float(np.max(np.abs(np.asarray(x) - x_ref[:k]) / rng[:k, None, :]))
     if args.bvls and t <= 200:
         from scipy.optimize import lsq_linear
@@ -144,7 +152,7 @@ def run_bounded(name, t, b, subset, args, results):
         ("scipy_lbfgsb_default", lambda: mtm_jax.morph_batch(*sub, solver="scipy").x),
         ("scipy_lbfgsb_tight", lambda: mtm_jax.morph_batch(
             *sub, solver=mtm_jax.ScipyLBFGSB(ftol=1e-15, gtol=1e-12)).x),
-        ("clarabel", lambda: clarabel_loop(*sub)),
+        ("clarabel", lambda: clarabel_loop(*sub, statuses=clarabel_statuses)),
     ]:
         if label not in args.solvers:
             continue
@@ -160,6 +168,9 @@ def run_bounded(name, t, b, subset, args, results):
         }
         if label == "jaxopt_lbfgsb":
             row[label]["compile_s"] = max(t_1 - tt, 0.0)
+        if label == "clarabel":
+            row[label]["statuses"] = {k: clarabel_statuses.count(k)
+                                      for k in sorted(set(clarabel_statuses))}
         print(f"  {name} {label}: {row[label]}", flush=True)
     results.append(row)
     print(f"  {name} exact: {row['exact']}", flush=True)
