@@ -33,8 +33,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mtm_jax  # noqa: E402
-from experiments.adaptation import obstacles_on_path  # noqa: E402
-from mtm_jax.avoid import STATUS, morph_avoiding  # noqa: E402
+from experiments.adaptation.obstacles import obstacles_on_path  # noqa: E402
+from mtm_jax.avoid import morph_avoiding  # noqa: E402
+from mtm_jax.results import status_counts  # noqa: E402
 from mtm_jax.data import lasa_shapes, load_lasa  # noqa: E402
 
 
@@ -104,10 +105,10 @@ def bench_obstacles(args) -> dict:
         "queries": args.queries, "T": args.samples, "obstacles_per_query": np.bincount(
             (radii > 0).sum(1), minlength=4).tolist(),
         "seconds_first_call": cold, "seconds_second_call": warm,
-        "status": {STATUS[s].split(":")[0]: int((res.status == s).sum()) for s in STATUS},
+        "status": status_counts(res.status),
         "collision_free_exact": float(res.collision_free.mean()),
         "collision_free_dense_check": float((check >= -1e-9).mean()),
-        "converged_but_colliding": int((res.converged.all(1) & (check < -1e-9)).sum()),
+        "converged_but_colliding": int((res.converged & (check < -1e-9)).sum()),
         "rounds": np.bincount(res.rounds).tolist(),
         "queries_with_merged_obstacles": int((res.merges > 0).sum()),
         "J": pct(cost), "J_obstacle_free": pct(cost_free),

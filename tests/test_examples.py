@@ -17,6 +17,7 @@ EXPECT = {"01_one_query.py": "converged [ True  True]",
           "02_batch_with_bounds.py": "certified optimal: 100.0% of queries",
           "03_obstacles.py": "4 queries: 4 collision-free",
           "04_replanning.py": "executed part changed by 0.0e+00 mm",
+          "05_ik.py": "trajectory: 100.0% of 100 samples solved",
           "06_dmp_comparison.py": "MTM: median goal error 0 mm"}
 
 

@@ -65,16 +65,16 @@ def _shape_x(chunks: RunChunks, i: int, cache: dict) -> np.ndarray:
 
 
 def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs: FigureSpec,
-                      title: str, progress) -> list[str]:
+                      title: str, progress, pool=None) -> list[str]:
     """Trajectory files (those that do not verify), figures, and the deletion of the
-    chunks' ``.x.npy`` once covered; returns the figure paths (relative to the store)."""
+    chunks' ``.x.npy`` once covered; returns the figure paths (relative to the store).
+    Figures are drawn by ``pool`` (from :func:`figure_pool`) where given, else here."""
     run, qs, store = chunks.run, chunks.qs, chunks.store
     n_s, n_d, n_q, dim = qs.starts.shape
     t = qs.demos.shape[2]
     k_show = min(figs.queries_per_demo, n_q)
     fig_dir = Path("figures") / run.name
     figures, panels, cache = [], [], {}
-    pool = _figure_pool(len(qs.shapes) + 1 if figs.enabled and figs.per_shape else 0)
     pending = []
     for i, shape in enumerate(qs.shapes):
         write = output.trajectories and not chunks.trajectory_ok(i)
@@ -124,24 +124,30 @@ def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs
             pending.append(pool.submit(save_overview, panels, store.path(rel), title))
         figures.append(rel.as_posix())
     if pool is not None:
-        try:
-            for done in as_completed(pending):
-                done.result()
-                if done is not pending[-1] or not figs.overview:
-                    progress.update(1)
-        finally:
-            pool.shutdown(cancel_futures=True)
+        for done in as_completed(pending):
+            done.result()
+            if done is not pending[-1] or not figs.overview:
+                progress.update(1)
     return figures
 
 
-def _figure_pool(n_figures: int):
-    """Worker processes for the per-shape figures (matplotlib holds the GIL: drawing 30
-    figures of 8 panels takes ~15 s in one process). Spawned, not forked: the sweep's
-    process runs JAX's threads. ``None`` where it would not pay."""
+def figure_pool(n_figures: int) -> ProcessPoolExecutor | None:
+    """Worker processes for ``n_figures`` per-shape figures (matplotlib holds the GIL:
+    drawing 30 figures of 8 panels takes ~15 s in one process), or ``None`` where they would
+    not pay. Spawned, not forked (the sweep's process runs JAX's threads), and started at
+    once: each imports matplotlib while the sweep compiles and solves (~1-2 s per worker).
+    The caller shuts the pool down."""
     workers = min(os.cpu_count() or 1, n_figures, 8)
-    if workers < 2 or n_figures < 12:  # starting a worker costs ~1-2 s
+    if workers < 2 or n_figures < 12:
         return None
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    for _ in range(workers):  # one start-up task each: every worker spawns now
+        pool.submit(_import_figures)
+    return pool
+
+
+def _import_figures() -> None:
+    from . import figures  # noqa: F401  (matplotlib with it)
 
 
 def table_columns(run, qs, per_query) -> dict[str, np.ndarray]:
@@ -197,4 +203,5 @@ def aggregate(per_query: dict, n_queries: int, dim: int) -> dict:
     }
 
 
-__all__ = ["aggregate", "join_tables", "run_metrics", "table_columns", "write_run_outputs"]
+__all__ = ["aggregate", "figure_pool", "join_tables", "run_metrics", "table_columns",
+           "write_run_outputs"]

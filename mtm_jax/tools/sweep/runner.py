@@ -51,6 +51,7 @@ from mtm_jax.tools.sweep.outputs import (
     join_tables,
     run_metrics,
     table_columns,
+    figure_pool,
     write_run_outputs,
 )
 from mtm_jax.tools.sweep.queries import build_queries
@@ -164,33 +165,40 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
 
     n_devices = len(devices) if devices is not None else _local_device_count()
     all_chunks, solve_s, reused = [], {}, {}
-    with Progress(total, cfg.name, "query", mode=progress) as bar:
-        for run, qs in zip(cfg.runs, query_sets):
-            chunks = RunChunks(store, run, qs, plan(run.chunk_size, qs.n_queries, n_devices))
-            all_chunks.append(chunks)
-            t0 = time.perf_counter()
-            reused[run.name] = solve_chunks(chunks, chunk_solver(run), cfg.file, bar, log,
-                                            rank, world)
-            if world > 1 and rank == 0:
-                wait_for_chunks(chunks, world, bar, log)
-            solve_s[run.name] = time.perf_counter() - t0
-    if rank != 0:  # process 0 writes the outputs
-        return SweepResult(out, None, None)
-
-    done = _complete(store, cfg, digest, all_chunks)
-    if done is not None:
-        log(f"{cfg.name}: every output in {out} is present and verifies: nothing to write")
-        for r in done["runs"]:
-            r["chunks_reused"] = reused.get(r["name"], r.get("chunks_reused"))
-        return SweepResult(out, store.path(done["table"]), done)
+    n_figures = sum(len(qs.shapes) + 1 for qs in query_sets) \
+        if rank == 0 and cfg.figures.enabled and cfg.figures.per_shape else 0
+    pool = figure_pool(n_figures)
     try:
-        return _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started,
-                              progress, log, solvers)
-    except KeyboardInterrupt:
-        raise Interrupted(
-            f"interrupted while writing the outputs; all {sum(c.plan.n_chunks for c in all_chunks)} "
-            f"chunks are solved and kept: run the same command again to write the table, "
-            "trajectories and figures (nothing is solved again)") from None
+        with Progress(total, cfg.name, "query", mode=progress) as bar:
+            for run, qs in zip(cfg.runs, query_sets):
+                chunks = RunChunks(store, run, qs, plan(run.chunk_size, qs.n_queries, n_devices))
+                all_chunks.append(chunks)
+                t0 = time.perf_counter()
+                reused[run.name] = solve_chunks(chunks, chunk_solver(run), cfg.file, bar, log,
+                                                rank, world)
+                if world > 1 and rank == 0:
+                    wait_for_chunks(chunks, world, bar, log)
+                solve_s[run.name] = time.perf_counter() - t0
+        if rank != 0:  # process 0 writes the outputs
+            return SweepResult(out, None, None)
+
+        done = _complete(store, cfg, digest, all_chunks)
+        if done is not None:
+            log(f"{cfg.name}: every output in {out} is present and verifies: nothing to write")
+            for r in done["runs"]:
+                r["chunks_reused"] = reused.get(r["name"], r.get("chunks_reused"))
+            return SweepResult(out, store.path(done["table"]), done)
+        try:
+            return _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started,
+                                  progress, log, solvers, pool)
+        except KeyboardInterrupt:
+            raise Interrupted(
+                "interrupted while writing the outputs; all "
+                f"{sum(c.plan.n_chunks for c in all_chunks)} chunks are solved and kept: run the same command again to write the table, "
+                "trajectories and figures (nothing is solved again)") from None
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
 
 
 def _bounds_text(b) -> str:
@@ -221,7 +229,7 @@ def _local_device_count() -> int:
 
 
 def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, progress, log,
-                   solvers) -> SweepResult:
+                   solvers, pool) -> SweepResult:
     store.clean_temporary("trajectories")
     runs_summary, columns, figures = [], [], []
     n_units = sum(len(c.qs.shapes) for c in all_chunks)
@@ -229,7 +237,8 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
         for chunks in all_chunks:
             run, qs = chunks.run, chunks.qs
             title = _title(cfg.name, run)
-            figures += write_run_outputs(chunks, cfg.file, cfg.output, cfg.figures, title, bar)
+            figures += write_run_outputs(chunks, cfg.file, cfg.output, cfg.figures, title, bar,
+                                         pool)
             per_query = run_metrics(chunks)
             columns.append(table_columns(run, qs, per_query))
             agg = aggregate(per_query, qs.n_queries, qs.starts.shape[-1])
