@@ -14,8 +14,8 @@ Adding an experiment ``mtm NAME CONFIG [--out DIR]``:
 2. ``experiments/NAME/__init__.py``: ``run(config_path, out_dir=None) -> Path``::
 
        cfg, _ = load_model(MyConfig, config_path)              # ConfigError on mistakes
-       store = Store.open(out, kind="NAME", config_hash=canonical_hash(cfg.settings()))
-       numbers = numbers_hash(cfg.settings(), sources=[compute.__file__])
+       store, numbers = open_experiment(out, kind="NAME", settings=cfg.settings(),
+                                        config_file=config_path, sources=[compute.__file__])
        for unit in progress-tracked work:                      # mtm_jax.tools.progress.Progress
            part = f"parts/{unit}.npz"
            if store.check(part, numbers=numbers) is not PartState.OK:
@@ -24,9 +24,9 @@ Adding an experiment ``mtm NAME CONFIG [--out DIR]``:
        report.save_figure(fig, store.path("figure.png"))
        report.write_summary(store.path("summary.json"), {..., "versions": report.versions()})
 
-   ``Store.open`` refuses another configuration's folder; ``check``/``save`` make the run
-   resumable with verified parts; every write is atomic and an unwritable folder is a
-   clear ``StoreError``.
+   ``open_experiment`` (:mod:`mtm_jax.tools.store`) refuses another configuration's
+   folder; ``check``/``save`` make the run resumable with verified parts; every write is
+   atomic and an unwritable folder is a clear ``StoreError``.
 3. One line in :data:`mtm_jax.tools.cli.EXPERIMENTS`:
    ``Experiment("NAME", "experiments.NAME", "one-line help")``, and a ``configs/NAME.yaml``
    whose header says ``mtm NAME configs/NAME.yaml`` (the schema test validates it).

@@ -27,7 +27,7 @@ from experiments.adaptation import obstacles, perturbation
 from experiments.adaptation.config import AdaptConfig, ObstaclesConfig, PerturbationConfig
 from mtm_jax.tools import report
 from mtm_jax.tools.config import ConfigError, load_yaml, validate
-from mtm_jax.tools.store import PartState, Store, canonical_hash, numbers_hash
+from mtm_jax.tools.store import PartState, open_experiment
 
 _EXPERIMENTS = {"obstacles": (obstacles, "fig6a.png"), "perturbation": (perturbation, "fig6b.png")}
 
@@ -54,9 +54,8 @@ def run(config_path: str, out_dir: str | None = None) -> Path:
     cfg = load_config(config_path)
     module, figure_name = _EXPERIMENTS[cfg.experiment]
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
-    store = Store.open(out, kind="adapt", config_hash=canonical_hash(cfg.settings()),
-                       info={"config": str(config_path)})
-    numbers = numbers_hash(cfg.settings(), sources=[module.__file__])
+    store, numbers = open_experiment(out, kind="adapt", settings=cfg.settings(),
+                                     config_file=config_path, sources=[module.__file__])
     part = f"parts/{cfg.experiment}.{cfg.digest()}.npz"
     n = len(cfg.data.shapes) * cfg.queries.count
     t0 = time.perf_counter()

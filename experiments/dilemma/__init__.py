@@ -41,7 +41,7 @@ from experiments.dilemma.plots import overlay_plot, pareto_plot
 from mtm_jax.tools import report
 from mtm_jax.tools.config import ConfigError, load_model
 from mtm_jax.tools.progress import Progress
-from mtm_jax.tools.store import PartState, Store, canonical_hash, numbers_hash
+from mtm_jax.tools.store import PartState, open_experiment
 
 
 def load_config(path) -> DilemmaConfig:
@@ -77,9 +77,8 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
     t0 = time.perf_counter()
     cfg = load_config(config_path)
     out = Path(out_dir if out_dir is not None else cfg.output.dir)
-    store = Store.open(out, kind="dilemma", config_hash=canonical_hash(cfg.settings()),
-                       info={"config": str(config_path)})
-    numbers = numbers_hash(cfg.settings(), sources=[_compute.__file__])
+    store, numbers = open_experiment(out, kind="dilemma", settings=cfg.settings(),
+                                     config_file=config_path, sources=[_compute.__file__])
     floats = _metric_columns()
     rows, computed = [], 0
     with Progress(len(cfg.data.shapes), "dilemma", "shape", mode=progress) as bar:

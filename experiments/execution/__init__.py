@@ -43,8 +43,7 @@ from experiments.execution.config import DemoConfig, ExecutionConfig
 from mtm_jax.tools import report
 from mtm_jax.tools.config import ConfigError, load_yaml, validate
 from mtm_jax.tools.progress import Progress
-from mtm_jax.tools.store import (PartState, Store, canonical_hash, json_bytes, load_npz,
-                                 numbers_hash)
+from mtm_jax.tools.store import PartState, Store, json_bytes, load_npz, open_experiment
 
 
 def load_config(path):
@@ -78,9 +77,8 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
     t0 = time.perf_counter()
     cfg = load_config(config_path)
     out = Path(out_dir if out_dir is not None else cfg.output)
-    store = Store.open(out, kind="execute", config_hash=canonical_hash(cfg.settings()),
-                       info={"config": str(config_path)})
-    numbers = numbers_hash(cfg.settings(), sources=_sources())
+    store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
+                                     config_file=config_path, sources=_sources())
     demo = letter_on_board(cfg.demo)
     sims = []
 

@@ -27,7 +27,7 @@ from experiments.template.config import TemplateConfig
 from mtm_jax.tools import report
 from mtm_jax.tools.config import ConfigError, load_model
 from mtm_jax.tools.progress import Progress
-from mtm_jax.tools.store import PartState, Store, canonical_hash, load_npz, numbers_hash
+from mtm_jax.tools.store import PartState, load_npz, open_experiment
 
 METHODS = ("fitted", "mean", "single", "best single")
 
@@ -91,9 +91,8 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
     t0 = time.perf_counter()
     cfg = load_config(config_path)
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
-    store = Store.open(out, kind="template", config_hash=canonical_hash(cfg.settings()),
-                       info={"config": str(config_path)})
-    numbers = numbers_hash(cfg.settings(), sources=[_compute.__file__])
+    store, numbers = open_experiment(out, kind="template", settings=cfg.settings(),
+                                     config_file=config_path, sources=[_compute.__file__])
     shapes = list(cfg.data.shapes)
     groups = [shapes[i:i + cfg.fit.shapes_per_part]
               for i in range(0, len(shapes), cfg.fit.shapes_per_part)]

@@ -199,6 +199,31 @@ def numbers_hash(settings, *, sources: Iterable[str | Path] = ()) -> str:
                            "sources": source_digest(sources) if sources else None})
 
 
+def open_experiment(root, *, kind: str, settings, config_file, sources: Iterable[str | Path]
+                    ) -> tuple["Store", str]:
+    """The store of an experiment's configuration and the numbers hash of its parts.
+
+    Args:
+        root: the output folder.
+        kind: the experiment (``"dilemma"``, ``"adapt"``, ...); another kind's folder is
+            refused.
+        settings: what determines the numbers (the config's ``settings()``).
+        config_file: the configuration's path, recorded in a new manifest.
+        sources: the experiment's modules that compute the numbers (see
+            :func:`numbers_hash`).
+
+    Returns:
+        ``(store, numbers)``: :meth:`Store.open` of ``root`` for the hash of ``settings``, and
+        :func:`numbers_hash` of ``settings`` and ``sources``.
+
+    Raises:
+        StoreError: as :meth:`Store.open`.
+    """
+    store = Store.open(root, kind=kind, config_hash=canonical_hash(settings),
+                       info={"config": str(config_file)})
+    return store, numbers_hash(settings, sources=sources)
+
+
 class PartState(enum.Enum):
     """What :meth:`Store.check` found."""
 
@@ -392,6 +417,7 @@ __all__ = [
     "load_npz",
     "npz_bytes",
     "numbers_hash",
+    "open_experiment",
     "sha256_file",
     "source_digest",
     "write_atomic",
