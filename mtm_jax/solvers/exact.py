@@ -13,9 +13,11 @@ computed without any sequential pass over time. So:
    in each interval of violation the most violated free sample is pinned. A face with nothing
    to release and no violation is the certified optimum. Most problems need 2-5 face solves.
 2. Problems finish at different steps. Instead of running every column until the slowest is
-   done, the loop runs in levels: when at most a quarter of the columns are still live, they
-   are gathered into an array a quarter as wide and the loop continues there (several such
-   chunks one after another if need be), down to 16 columns.
+   done, the loop runs in two levels: when at most an eighth of the columns are still live,
+   they are gathered into an array an eighth as wide (256 -> 32 columns) and the loop
+   continues there (several such chunks one after another if need be). Each level is a
+   compiled copy of the step: two levels compile in ~3.5 s, three (256 -> 64 -> 16) took
+   ~5.4 s and ran no faster on bounded LASA queries.
 3. Problems the active set does not certify within ``max_steps`` face solves get a Mehrotra
    predictor-corrector interior point (``O(T)`` banded Cholesky per iteration, 14-25
    iterations at any T) to find their face, and the active set again from that face.
@@ -36,6 +38,8 @@ from mtm_jax._problem import D2_COLUMNS, BoxQP
 from mtm_jax.solvers.base import SolveOutput, Solver
 
 _METHODS = ("auto", "active_set", "interior_point")
+_LEVEL_SHRINK = 8  # a level hands its live columns on in blocks of width / _LEVEL_SHRINK
+_LEVEL_MIN = 64  # a level narrower than this is the last
 
 
 class _ActiveSet(NamedTuple):
@@ -291,11 +295,11 @@ class Exact(Solver):
 
     def _level(self, problem: BoxQP, fixed: Array, state: _ActiveSet, top: bool) -> _ActiveSet:
         """The active-set loop (module docstring, point 2). A level of width ``n >= 64`` runs
-        plain steps while more than a quarter of its columns are live and none has reached
-        ``careful_after`` steps; the rest continue, a quarter of the width at a time, in the
-        next level (256 -> 64 -> 16 columns), whose last one's steps can also be careful."""
+        plain steps while more than an eighth of its columns are live and none has reached
+        ``careful_after`` steps; the rest continue, an eighth of the width at a time, in the
+        next level (256 -> 32 columns), whose steps can also be careful."""
         n = state.done.shape[0]
-        narrow = n // 4 if n >= 64 else n
+        narrow = n // _LEVEL_SHRINK if n >= _LEVEL_MIN else n
         if narrow == n:
             def cond(s):
                 return jnp.any(~s.done)
