@@ -168,9 +168,11 @@ def _legend_handles(plane: bool, bounds: bool, few: bool = False):
         handles += [plt_line(ls="none", marker="o", mfc="none", mec="0.3", label="start"),
                     plt_line(ls="none", marker="*", color="0.3", ms=8, label="goal")]
     if bounds and plane:
-        handles[1] = plt_line(color=REPRO_COLOR, lw=0.9, label="reproductions (MTM, new start and goal)")
-        handles += [plt_line(color=REPRO_COLOR, lw=1.8, label="first reproduction, and its"),
-                    Patch(color=BOUND_COLOR, label="bounds (union of per-sample boxes)")]
+        handles[1] = plt_line(color=REPRO_COLOR, lw=0.9,
+                              label="reproductions (MTM, new start and goal)")
+        handles += [plt_line(color=REPRO_COLOR, lw=1.8, label="first reproduction"),
+                    Patch(color=BOUND_COLOR,
+                          label="its bounds (union of the per-sample boxes)")]
     elif bounds:
         handles.append(plt_line(color="k", lw=0.8, marker="x" if few else None, label="bounds"))
     return handles
