@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
+from _configs import write_config
 from experiments import adaptation, dilemma
 from mtm_jax.tools import cli, store
 from mtm_jax.tools.store import PartState, Store, StoreError
@@ -29,15 +29,7 @@ def tiny(tmp_path, name="tiny.yaml", **changes) -> Path:
         "output": {"dir": str(tmp_path / "unused"), "table": "csv"},
         "figures": {"enabled": False},
     }
-    for key, value in changes.items():
-        *head, last = key.split("__")
-        cur = doc
-        for h in head:
-            cur = cur[h]
-        cur[last] = value
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+    return write_config(tmp_path, name, doc, changes)
 
 
 def flip_byte(path: Path, where: float = 0.6) -> None:

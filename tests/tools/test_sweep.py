@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
+from _configs import write_config
 import mtm_jax
 from mtm_jax import data
 from mtm_jax.tools.config import ConfigError, load_config
@@ -33,15 +33,7 @@ def tiny(tmp_path, name="tiny.yaml", **changes) -> Path:
         "output": {"dir": str(tmp_path / "default_out"), "table": "csv"},
         "figures": {"enabled": True, "queries_per_demo": 2},
     }
-    for key, value in changes.items():
-        *head, last = key.split("__")
-        cur = doc
-        for h in head:
-            cur = cur[h]
-        cur[last] = value
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+    return write_config(tmp_path, name, doc, changes)
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
