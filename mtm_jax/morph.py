@@ -16,8 +16,8 @@ Two ways in, one computation:
   ``jax.vmap`` or ``jax.grad``), ``morph_batch`` is a JAX function: it computes in the
   inputs' dtype (float64 needs ``jax_enable_x64``) and returns JAX arrays. Shapes are checked
   at trace time; values cannot be: an infeasible problem (``lower > upper``, a start or goal
-  outside its bounds) comes back with ``status == Status.INFEASIBLE``, non-finite inputs
-  with a non-success status.
+  outside its bounds) comes back with ``status == Status.INFEASIBLE``, a non-finite demo,
+  start or goal, or a NaN bound, with ``Status.NON_FINITE``.
 - **numpy in, numpy out.** Given numpy (or lists), every value is checked first, with errors
   that name the argument and the index; the computation runs in float64 whatever the x64
   setting, in chunks that keep the working set bounded, and returns numpy arrays.
@@ -172,21 +172,32 @@ def _unbounded(demos, starts, goals):
                        jnp.zeros((b, d), jnp.int32), zeros)
 
 
-def _core(demos, starts, goals, lower, upper, solver):
-    """The JAX function behind both paths: broadcast shapes in, :class:`MorphResult` out."""
+def _core(demos, starts, goals, lower, upper, solver, checked=False):
+    """The JAX function behind both paths: broadcast shapes in, :class:`MorphResult` out.
+    Unless the values were ``checked`` on the host, problems with a non-finite demo, start
+    or goal, or a NaN bound, come back ``Status.NON_FINITE``."""
     b, d = starts.shape
     t = demos.shape[-2]
     demos = jnp.broadcast_to(demos, (b, t, d))
     if lower is None and upper is None:
-        return _unbounded(demos, starts, goals)
-    dtype = demos.dtype
-    lower = jnp.broadcast_to(-jnp.inf if lower is None else lower, (b, t, d)).astype(dtype)
-    upper = jnp.broadcast_to(jnp.inf if upper is None else upper, (b, t, d)).astype(dtype)
-    x, status, iterations, _, kkt, cost = _solve(demos, starts, goals, lower, upper, solver)
-    return MorphResult(x, cost, status, kkt, iterations, bound_violation(x, lower, upper))
+        res = _unbounded(demos, starts, goals)
+    else:
+        dtype = demos.dtype
+        lower = jnp.broadcast_to(-jnp.inf if lower is None else lower, (b, t, d)).astype(dtype)
+        upper = jnp.broadcast_to(jnp.inf if upper is None else upper, (b, t, d)).astype(dtype)
+        x, status, iterations, _, kkt, cost = _solve(demos, starts, goals, lower, upper,
+                                                     solver)
+        res = MorphResult(x, cost, status, kkt, iterations, bound_violation(x, lower, upper))
+    if checked:
+        return res
+    bad = ~(jnp.all(jnp.isfinite(demos), axis=-2) & jnp.isfinite(starts) & jnp.isfinite(goals))
+    for bound in (lower, upper):
+        if bound is not None:
+            bad = bad | jnp.any(jnp.isnan(bound), axis=-2)
+    return res._replace(status=jnp.where(bad, Status.NON_FINITE, res.status).astype(jnp.int32))
 
 
-_core_jit = jax.jit(_core, static_argnames=("solver",))
+_core_jit = jax.jit(_core, static_argnames=("solver", "checked"))
 
 
 def _bucket(n_active: int, n: int) -> int:
@@ -230,7 +241,7 @@ def _solve_on_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
 
 def _one_stage(args, solver) -> MorphResult:
     if solver.jittable:
-        return v.to_numpy(_core_jit(*args, solver=solver))
+        return v.to_numpy(_core_jit(*args, solver=solver, checked=True))
     return v.to_numpy(_solve_on_host(*args, solver))
 
 
@@ -374,7 +385,7 @@ def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
                 _rows(goals, b0, b1, size, 2), _rows(lower, b0, b1, size, 3, -np.inf),
                 _rows(upper, b0, b1, size, 3, np.inf))
         if args[3] is None and args[4] is None:
-            res = v.to_numpy(_core_jit(*args, solver=solver))
+            res = v.to_numpy(_core_jit(*args, solver=solver, checked=True))
         else:
             res = _solve_stages(args, solver)
         parts.append(jax.tree.map(lambda a: np.asarray(a)[:n], res))

@@ -41,8 +41,10 @@ from jax import Array
 
 from mtm_jax import _boundary as v
 from mtm_jax._problem import D2, bound_violation
-from mtm_jax.avoid import avoid
+from mtm_jax.avoid import avoid_solved
+from mtm_jax.avoid._rounds import check_options, check_pinned
 from mtm_jax.morph import morph_batch
+from mtm_jax.obstacles import check_spheres
 from mtm_jax.results import AvoidResult, MorphResult, Status
 
 
@@ -195,11 +197,16 @@ def replan_avoiding(demos, executed, t_switch, new_goals, lower=None, upper=None
     Returns:
         :class:`mtm_jax.AvoidResult`.
     """
+    opts = check_options(window, margin, max_iterations, 2.0, 256, solver)
+    demos_b, executed_b, ts, goals, lo, hi = _kept_problem(demos, executed, t_switch,
+                                                           new_goals, lower, upper)
+    centers, radii = (np.asarray(a) for a in check_spheres(obstacles, *goals.shape))
+    fixed = np.where(lo == hi, lo, 0.0)  # the kept samples, the user's pins
+    fixed[:, -1] = goals
+    check_pinned(fixed, lo, hi, centers, radii, opts.margin, ("executed", "new_goals",
+                                                               "executed"))
     res = replan_batch(demos, executed, t_switch, new_goals, lower, upper, solver=solver)
-    demos_b, executed, ts, goals, lo, hi = _kept_problem(demos, executed, t_switch,
-                                                         new_goals, lower, upper)
-    return avoid(res.x, demos_b, obstacles, lo, hi, window=window, margin=margin,
-                 max_iterations=max_iterations, solver=solver)
+    return avoid_solved(res, demos_b, obstacles, lo, hi, opts)
 
 
 def retime(dt, before, after, t_switch) -> Retimed:

@@ -32,6 +32,7 @@ class Status(enum.IntEnum):
     EVENT_NOT_APPLIED = 8
     JOINT_LIMIT = 9
     GOAL_NOT_REACHED = 10
+    NON_FINITE = 11
 
     @property
     def message(self) -> str:
@@ -61,6 +62,9 @@ _MESSAGES = {
     Status.INFEASIBLE: "infeasible input: lower > upper at some sample, or a start or goal "
                        "outside its own bounds (found in the solve: under a trace the inputs "
                        "cannot be checked beforehand)",
+    Status.NON_FINITE: "invalid input: a demo, start or goal is not finite, or a bound is NaN "
+                       "(found in the solve: under a trace the inputs cannot be checked "
+                       "beforehand)",
     Status.EVENT_NOT_APPLIED: "execution: an event could not be applied (see the log's events)",
     Status.JOINT_LIMIT: "execution: a joint reached or passed its limit",
     Status.GOAL_NOT_REACHED: "execution: the TCP did not end within the goal tolerance",
@@ -79,7 +83,8 @@ class MorphResult(NamedTuple):
         status: ``(B, D)`` int32 :class:`Status` codes: ``SUCCESS`` where ``x`` is certified
             optimal (the KKT conditions hold on it, whatever the backend),
             ``MAX_STEPS`` / ``NOT_CERTIFIED`` where it is not, ``INFEASIBLE`` for an
-            infeasible problem.
+            infeasible problem and ``NON_FINITE`` for non-finite inputs (both found only
+            on the JAX path: the numpy path raises).
         kkt_residual: ``(B, D)`` scaled projected-gradient norm of ``x`` (informative, 0 at
             the optimum; the certificate is ``status``).
         iterations: ``(B, D)`` int32 solver iterations (0 where the closed form is optimal).

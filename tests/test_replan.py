@@ -154,6 +154,25 @@ def test_replan_with_an_obstacle():
         replan_avoiding(demo, x, 50, goal, obstacles=Spheres([x[0, 20]], [1.0]))
 
 
+def test_replan_with_an_obstacle_keeps_the_replans_certificate():
+    """A re-plan that was not certified is not a success of the avoidance, even where the
+    trajectory misses every obstacle."""
+    demo = load_lasa("Angle", resample=T).positions[0]
+    x = np.asarray(mtm_jax.morph(demo, demo[0], demo[-1]).x)[None]
+    goal = demo[-1][None] + [[6.0, -4.0]]
+    free = np.asarray(replan_batch(demo, x, 50, goal).x)
+    upper = np.full((T, 2), np.inf)
+    upper[60:100, 1] = free[0, 60:100, 1].min() + 0.5 * np.ptp(free[0, 60:100, 1])
+    far = Spheres([[1e4, 1e4]], [1.0])
+    sloppy = mtm_jax.ScipyLBFGSB(maxiter=1)
+    plain = replan_batch(demo, x, 50, goal, upper=upper, solver=sloppy)
+    assert not np.asarray(plain.converged).all()
+    res = replan_avoiding(demo, x, 50, goal, upper=upper, obstacles=far, solver=sloppy)
+    assert res.collision_free[0] and res.status[0] == Status.SOLVE_FAILED
+    exact = replan_avoiding(demo, x, 50, goal, upper=upper, obstacles=far)
+    assert exact.status[0] == Status.SUCCESS
+
+
 @pytest.mark.parametrize(
     "args, match",
     [

@@ -114,6 +114,20 @@ def test_shape_errors_at_trace_time_and_infeasibility_as_a_status():
     assert int(res.status[0, 0]) == mtm_jax.Status.SUCCESS
 
 
+def test_non_finite_inputs_under_a_trace_are_a_status():
+    """Values cannot be checked under a trace: a NaN demo, an infinite start or a NaN bound
+    comes back NON_FINITE (never SUCCESS), bounded or not; the other problems are solved."""
+    demo = jnp.zeros((20, 2)).at[7, 0].set(jnp.nan)
+    s, g = jnp.zeros((2, 2)).at[1, 1].set(jnp.inf), jnp.ones((2, 2))
+    f = jax.jit(lambda d, s, g, l, u: mtm_jax.morph_batch(d, s, g, l, u).status)
+    unbounded = jax.jit(lambda d, s, g: mtm_jax.morph_batch(d, s, g).status)
+    bad = mtm_jax.Status.NON_FINITE
+    np.testing.assert_array_equal(unbounded(demo, s, g), [[bad, 0], [bad, bad]])
+    lower = jnp.full((20, 2), -1.0).at[3, 1].set(jnp.nan)
+    np.testing.assert_array_equal(f(jnp.zeros((20, 2)), s, g, lower, 2.0), [[0, bad], [0, bad]])
+    np.testing.assert_array_equal(f(demo, s, g, -1.0, 2.0), [[bad, 0], [bad, bad]])
+
+
 def test_host_solver_refuses_a_trace():
     with pytest.raises(TypeError, match="runs on the host"):
         mtm_jax.morph_batch(jnp.zeros((10, 1)), jnp.zeros((1, 1)), jnp.ones((1, 1)), 0.0, 2.0,

@@ -75,7 +75,7 @@ from mtm_jax.avoid._rounds import (bounds_arrays, check_options, check_pinned, f
                                    run_rounds)
 from mtm_jax.morph import morph_batch
 from mtm_jax.obstacles import Spheres, check_spheres
-from mtm_jax.results import AvoidResult, Status
+from mtm_jax.results import AvoidResult, MorphResult, Status
 
 
 def _prepare(x, demos, obstacles, lower, upper):
@@ -192,7 +192,18 @@ def morph_avoiding(demos, starts, goals, lower=None, upper=None, *, obstacles: S
     fixed[:, 0], fixed[:, -1] = s, g
     check_pinned(fixed, lo, hi, centers, radii, opts.margin, ("starts", "goals", "lower"))
     first = morph_batch(demos, starts, goals, lower, upper, solver=opts.solver)
-    x, demos_b, _, lo, hi = _prepare(first.x, demos, obstacles, lower, upper)
+    return avoid_solved(first, demos, obstacles, lower, upper, opts)
+
+
+def avoid_solved(first: MorphResult, demos, obstacles: Spheres, lower, upper, opts
+                 ) -> AvoidResult:
+    """Algorithm 2 on the trajectories of a bounded solve (``first``, e.g. of
+    ``morph_batch`` or ``replan_batch``), carrying its certificate: a query whose solve was
+    not certified ends ``SOLVE_FAILED`` whatever its avoidance does. ``opts`` from
+    :func:`~mtm_jax.avoid._rounds.check_options`; the pinned samples are checked against
+    the obstacles by the caller, under the caller's argument names."""
+    x, demos_b, spheres, lo, hi = _prepare(first.x, demos, obstacles, lower, upper)
+    centers, radii = (np.asarray(a) for a in spheres)
     status = np.where(np.asarray(first.converged).all(axis=1), Status.SUCCESS,
                       Status.SOLVE_FAILED).astype(np.int32)
     kkt = np.array(first.kkt_residual)
@@ -203,4 +214,4 @@ def morph_avoiding(demos, starts, goals, lower=None, upper=None, *, obstacles: S
     return finish(out[0], demos_b, centers, radii, lo, hi, opts, status, kkt, iters, *out[1:])
 
 
-__all__ = ["AvoidResult", "avoid", "morph_avoiding"]
+__all__ = ["AvoidResult", "avoid", "avoid_solved", "morph_avoiding"]
