@@ -43,6 +43,12 @@ def _check(demos_shape, x_shape):
             "and D")
     if x_shape[-2] < 3:
         raise ValueError(f"dissimilarity: T must be >= 3, got x of shape {x_shape}")
+    try:
+        np.broadcast_shapes(demos_shape[:-2], x_shape[:-2])
+    except ValueError:
+        raise ValueError(
+            f"dissimilarity: the leading (batch) axes of demos {demos_shape} and x {x_shape} "
+            "do not broadcast (expected the same B, or one shared (T, D) demo)") from None
 
 
 @v.numpy_boundary

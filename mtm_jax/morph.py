@@ -153,7 +153,7 @@ def _face_map(max_knots, at_lower, at_upper, demos, starts, goals, lower, upper)
 @_solve.defjvp
 def _solve_jvp(solver, primals, tangents):
     out = _solve(*primals, solver)
-    x, cost = out[0], out[5]
+    x = out[0]
     at_lower, at_upper = _pins_of(to_columns(x), to_columns(primals[3]), to_columns(primals[4]))
     dx = jax.jvp(partial(_face_map, _knots(solver), at_lower, at_upper), primals, tangents)[1]
     residual = D2.mv(x - primals[0])
@@ -451,7 +451,7 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> Morph
         :class:`mtm_jax.MorphResult` with ``x`` ``(T, D)`` and ``(D,)`` fields.
     """
     jax_in = _is_jax(demo, start, goal, lower, upper)
-    conv = (lambda n, a: a) if jax_in else v.as_float64
+    conv = (lambda n, a: jnp.asarray(a)) if jax_in else v.as_float64
     demo, start, goal = conv("demo", demo), conv("start", start), conv("goal", goal)
     if demo.ndim != 2:
         raise ValueError(f"demo: expected (T, D), got shape {demo.shape}")
@@ -469,10 +469,9 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> Morph
             if not ok:
                 raise ValueError(f"{name}: shape {got} does not broadcast to (T, D) = {shape}; "
                                  "give a scalar, (D,) or (T, D)")
-    add_b = lambda a: None if a is None else a[None]
-    if not jax_in:
-        lower = None if lower is None else v.as_float64("lower", lower)
-        upper = None if upper is None else v.as_float64("upper", upper)
+    add_b = lambda a: None if a is None else a[None]  # noqa: E731
+    lower = None if lower is None else conv("lower", lower)
+    upper = None if upper is None else conv("upper", upper)
     res = morph_batch(demo, start[None], goal[None], add_b(lower), add_b(upper), solver=solver)
     return type(res)(*(f[0] for f in res))
 

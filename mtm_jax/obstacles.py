@@ -34,7 +34,7 @@ class Spheres(NamedTuple):
     Example::
 
         obstacles = mtm_jax.Spheres(centers=[[10.0, -5.0]], radii=[3.0])
-        res = mtm_jax.morph_batch(demos, starts, goals, obstacles=obstacles)
+        res = mtm_jax.morph_avoiding(demos, starts, goals, obstacles=obstacles)
     """
 
     centers: Array

@@ -139,6 +139,11 @@ def _kept_problem(demos, executed, t_switch, new_goals, lower, upper):
     kept = np.arange(t)[None, :, None] <= ts[:, None, None] + 1
     lo = np.where(kept, executed, lo)
     hi = np.where(kept, executed, hi)
+    outside = (goals < lo[:, -1]) | (goals > hi[:, -1])
+    if outside.any():
+        q, j = v.first_index(outside)
+        raise ValueError(f"new_goals[{q}, {j}] = {goals[q, j]} is outside its bounds at the "
+                         f"last sample: [{lo[q, -1, j]}, {hi[q, -1, j]}]")
     return demos_b, executed, ts, goals, lo, hi
 
 

@@ -48,7 +48,8 @@ _MESSAGES = {
     Status.SUCCESS: "success: certified (the KKT conditions hold on the returned trajectory; "
                     "for avoidance also collision-free; for IK within both tolerances)",
     Status.MAX_STEPS: "not certified: the solver reached its step limit before the KKT "
-                      "certificate held (not optimal)",
+                      "certificate held, or (Exact) its face needs more knots than "
+                      "max_knots (not optimal)",
     Status.NOT_CERTIFIED: "not certified: the backend stopped by its own criterion, but the "
                           "returned trajectory fails the KKT certificate (not optimal)",
     Status.NO_ROOM: "no room: the obstacle bounds conflict with another obstacle's or with the "

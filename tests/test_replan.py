@@ -183,7 +183,7 @@ def test_replan_with_an_obstacle_keeps_the_replans_certificate():
         ({"new_goals": np.zeros((1, 3))}, r"new_goals: expected \(1, 2\)"),
         ({"new_goals": np.full((1, 2), np.inf)}, "new_goals: must be finite"),
         ({"executed": np.zeros((T, 2))}, r"executed: expected \(B, T, D\)"),
-        ({"upper": -100.0}, r"goals\[0, 0\] = .* outside its own bound"),
+        ({"upper": -100.0}, r"new_goals\[0, 0\] = .* is outside its bounds at the last"),
     ],
 )
 def test_replan_errors(plans, args, match):

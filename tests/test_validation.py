@@ -73,6 +73,22 @@ def test_integer_and_float32_inputs_become_float64():
 def test_dissimilarity_shape_errors():
     with pytest.raises(ValueError, match="must share T and D"):
         mtm_jax.dissimilarity(np.zeros((5, 2)), np.zeros((6, 2)))
+    with pytest.raises(ValueError, match=r"leading \(batch\) axes of demos \(3, 5, 2\)"):
+        mtm_jax.dissimilarity(np.zeros((3, 5, 2)), np.zeros((4, 5, 2)))
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: mtm_jax.Exact(max_steps=0), r"Exact.max_steps: expected an integer >= 1, got 0"),
+    (lambda: mtm_jax.Exact(max_knots=2.5), r"Exact.max_knots: expected an integer >= 4"),
+    (lambda: mtm_jax.LBFGSB(maxiter=-5), r"LBFGSB.maxiter: expected an integer >= 1, got -5"),
+    (lambda: mtm_jax.LBFGSB(tol=float("nan")), r"LBFGSB.tol: expected a finite number > 0"),
+    (lambda: mtm_jax.LBFGSB(history=0), r"LBFGSB.history: expected an integer >= 1"),
+    (lambda: mtm_jax.ScipyLBFGSB(gtol=-1.0), r"ScipyLBFGSB.gtol: expected a finite number > 0"),
+    (lambda: mtm_jax.ScipyLBFGSB(maxiter=True), r"ScipyLBFGSB.maxiter: expected an integer"),
+])
+def test_solver_options_are_checked_when_made(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
 
 
 def test_jax_inputs_give_jax_arrays_in_their_dtype():

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import TypeAdapter
 
-from experiments.adaptation import obstacles, perturbation
+from experiments.adaptation import common, obstacles, perturbation
 from experiments.adaptation.config import AdaptConfig, ObstaclesConfig, PerturbationConfig
 from mtm_jax.tools import report
-from mtm_jax.tools.config import ConfigError, load_yaml, validate
+from mtm_jax.tools.config import load_yaml, validate
 from mtm_jax.tools.store import PartState, open_experiment
 
 _EXPERIMENTS = {"obstacles": (obstacles, "fig6a.png"), "perturbation": (perturbation, "fig6b.png")}
@@ -55,7 +55,8 @@ def run(config_path: str, out_dir: str | None = None) -> Path:
     module, figure_name = _EXPERIMENTS[cfg.experiment]
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     store, numbers = open_experiment(out, kind="adapt", settings=cfg.settings(),
-                                     config_file=config_path, sources=[module.__file__])
+                                     config_file=config_path,
+                                     sources=[module.__file__, common.__file__])
     part = f"parts/{cfg.experiment}.{cfg.digest()}.npz"
     n = len(cfg.data.shapes) * cfg.queries.count
     t0 = time.perf_counter()

@@ -3,9 +3,14 @@ status labels."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from mtm_jax.tools.report import pyplot
+
+if TYPE_CHECKING:
+    from experiments.adaptation.config import AdaptConfig
 
 
 def lasa_queries(cfg: AdaptConfig, rng: np.random.Generator):

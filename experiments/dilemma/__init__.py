@@ -39,7 +39,7 @@ from experiments.dilemma.config import DilemmaConfig
 from experiments.dilemma.findings import summarize, summary_markdown
 from experiments.dilemma.plots import overlay_plot, pareto_plot
 from mtm_jax.tools import report
-from mtm_jax.tools.config import ConfigError, load_model
+from mtm_jax.tools.config import load_model
 from mtm_jax.tools.progress import Progress
 from mtm_jax.tools.store import PartState, open_experiment
 

@@ -25,7 +25,7 @@ from experiments.template import compute as _compute
 from experiments.template.compute import fit_templates, lasa_folds, leave_one_out
 from experiments.template.config import TemplateConfig
 from mtm_jax.tools import report
-from mtm_jax.tools.config import ConfigError, load_model
+from mtm_jax.tools.config import load_model
 from mtm_jax.tools.progress import Progress
 from mtm_jax.tools.store import PartState, load_npz, open_experiment
 
@@ -59,7 +59,6 @@ def _plots(rows: dict[str, np.ndarray], example: dict[str, np.ndarray], cfg, sto
     ax.set_title(f"Leave-one-out on {len(set(rows['shape']))} LASA shapes "
                  f"({len(rows['shape'])} folds)")
     report.save_figure(fig, store.path("errors.png"), tight=True)
-    plt.close(fig)
     folds = lasa_folds([example["shape"][0]], samples=cfg.data.resample)
     fig, ax = plt.subplots(figsize=(6, 5))
     for demo in np.concatenate([folds.train[0], folds.held_out[:1]]):
@@ -78,7 +77,6 @@ def _plots(rows: dict[str, np.ndarray], example: dict[str, np.ndarray], cfg, sto
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{example['shape'][0]}: templates of the fold that holds out demo 0")
     report.save_figure(fig, store.path("example.png"), tight=True)
-    plt.close(fig)
 
 
 def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:

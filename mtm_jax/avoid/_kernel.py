@@ -24,11 +24,9 @@ def _shift(a: Array, k: int, fill) -> Array:
     return jnp.concatenate([a[:, :, -k:], pad], axis=2)
 
 
-
 def _unit(a, axis=-1):
     n = jnp.linalg.norm(a, axis=axis, keepdims=True)
     return a / jnp.where(n > 0, n, 1.0), n[..., 0]
-
 
 
 @partial(jax.jit, static_argnames=("window", "max_inflation"))
@@ -147,7 +145,6 @@ def plan_round(x, centers, radii, corners, user_lo, user_hi, flip, window, max_i
     upper = jnp.where(conflict[:, None, None], x, upper)
     safe = jnp.max(jnp.where(involved, rho, 0.0), axis=2)
     return lower, upper, corners, conflict, pair, safe
-
 
 
 @jax.jit

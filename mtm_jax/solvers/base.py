@@ -19,6 +19,7 @@ certificate itself says so with ``certifies = True``.
 from __future__ import annotations
 
 import abc
+import math
 from typing import ClassVar, NamedTuple
 
 from jax import Array
@@ -67,4 +68,20 @@ class Solver(abc.ABC):
         return (self,)
 
 
-__all__ = ["BoxQP", "SolveOutput", "Solver"]
+def check_fields(solver: Solver, integers: dict[str, int], positive: tuple[str, ...] = ()
+                 ) -> None:
+    """Validate a solver's option fields: ``integers`` maps a field to its least allowed
+    value, ``positive`` fields are finite numbers > 0. Errors name ``Class.field``."""
+    cls = type(solver).__name__
+    for field, low in integers.items():
+        val = getattr(solver, field)
+        if isinstance(val, bool) or not isinstance(val, int) or val < low:
+            raise ValueError(f"{cls}.{field}: expected an integer >= {low}, got {val!r}")
+    for field in positive:
+        val = getattr(solver, field)
+        if (isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val)
+                or val <= 0):
+            raise ValueError(f"{cls}.{field}: expected a finite number > 0, got {val!r}")
+
+
+__all__ = ["BoxQP", "SolveOutput", "Solver", "check_fields"]

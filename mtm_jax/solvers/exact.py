@@ -35,11 +35,11 @@ from jax import Array, lax
 from mtm_jax._banded import penta_back_solve, penta_cholesky, penta_solve
 from mtm_jax._face import _gather, _running_count, check, solve_face
 from mtm_jax._problem import D2_COLUMNS, BoxQP
-from mtm_jax.solvers.base import SolveOutput, Solver
+from mtm_jax.solvers.base import SolveOutput, Solver, check_fields
 
 _METHODS = ("auto", "active_set", "interior_point")
 _LEVEL_SHRINK = 8  # a level hands its live columns on in blocks of width / _LEVEL_SHRINK
-_LEVEL_MIN = 64  # a level narrower than this is the last
+_LEVEL_MIN = 64  # a top level narrower than this is the only one
 
 
 class _ActiveSet(NamedTuple):
@@ -111,11 +111,8 @@ class Exact(Solver):
     def __post_init__(self):
         if self.method not in _METHODS:
             raise ValueError(f"Exact.method: expected one of {_METHODS}, got {self.method!r}")
-        for field, low in (("max_steps", 1), ("careful_after", 0), ("max_ipm_iterations", 1),
-                           ("max_knots", 4)):
-            val = getattr(self, field)
-            if isinstance(val, bool) or not isinstance(val, int) or val < low:
-                raise ValueError(f"Exact.{field}: expected an integer >= {low}, got {val!r}")
+        check_fields(self, {"max_steps": 1, "careful_after": 0, "max_ipm_iterations": 1,
+                            "max_knots": 4})
         if self.block_size is not None and (isinstance(self.block_size, bool)
                                             or not isinstance(self.block_size, int)
                                             or self.block_size < 0):
@@ -294,12 +291,13 @@ class Exact(Solver):
                 jnp.where(c, release_upper & worst_pin, rel_hi))
 
     def _level(self, problem: BoxQP, fixed: Array, state: _ActiveSet, top: bool) -> _ActiveSet:
-        """The active-set loop (module docstring, point 2). A level of width ``n >= 64`` runs
-        plain steps while more than an eighth of its columns are live and none has reached
-        ``careful_after`` steps; the rest continue, an eighth of the width at a time, in the
-        next level (256 -> 32 columns), whose steps can also be careful."""
+        """The active-set loop (module docstring, point 2). The ``top`` level, if at least
+        ``_LEVEL_MIN`` wide, runs plain steps while more than an eighth of its columns are
+        live and none has reached ``careful_after`` steps; the rest continue, an eighth of
+        the width at a time, in the second and last level (256 -> 32 columns on a CPU),
+        whose steps can also be careful."""
         n = state.done.shape[0]
-        narrow = n // _LEVEL_SHRINK if n >= _LEVEL_MIN else n
+        narrow = n // _LEVEL_SHRINK if top and n >= _LEVEL_MIN else n
         if narrow == n:
             def cond(s):
                 return jnp.any(~s.done)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from mtm_jax._problem import D2_COLUMNS, BoxQP
-from mtm_jax.solvers.base import SolveOutput, Solver
+from mtm_jax.solvers.base import SolveOutput, Solver, check_fields
 
 
 @functools.cache
@@ -58,6 +58,9 @@ class LBFGSB(Solver):
     history: int = 10
 
     name = "lbfgsb"
+
+    def __post_init__(self):
+        check_fields(self, {"maxiter": 1, "max_restarts": 1, "history": 1}, ("tol", "eps"))
 
     def solve(self, problem: BoxQP) -> SolveOutput:
         scale = problem.scale[None, :]

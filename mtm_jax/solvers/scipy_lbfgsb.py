@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtm_jax._problem import D2_COLUMNS, BoxQP
-from mtm_jax.solvers.base import SolveOutput, Solver
+from mtm_jax.solvers.base import SolveOutput, Solver, check_fields
 
 
 def _cost_grad(u_int: np.ndarray, u0: float, u1: float):
@@ -36,6 +36,9 @@ class ScipyLBFGSB(Solver):
 
     name = "scipy"
     jittable = False
+
+    def __post_init__(self):
+        check_fields(self, {"maxiter": 1}, ("ftol", "gtol"))
 
     def solve(self, problem: BoxQP) -> SolveOutput:
         from scipy.optimize import minimize

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Iterable, Iterator, TextIO, TypeVar
-
-T = TypeVar("T")
+from typing import TextIO
 
 
 class Interrupted(KeyboardInterrupt):
@@ -107,12 +105,4 @@ class Progress:
         self.mode = "off"
 
 
-def track(items: Iterable[T], total: int, desc: str, unit: str, *, mode=None) -> Iterator[T]:
-    """Iterate over ``items`` with a :class:`Progress` of ``total`` units, one per item."""
-    with Progress(total, desc, unit, mode=mode) as p:
-        for item in items:
-            yield item
-            p.update(1)
-
-
-__all__ = ["Interrupted", "Progress", "resolve_mode", "track"]
+__all__ = ["Interrupted", "Progress", "resolve_mode"]

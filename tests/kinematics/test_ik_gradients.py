@@ -4,7 +4,6 @@ against central finite differences of the solver and against the Jacobian identi
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from kinematics import _so3
 from kinematics._fk import pose_and_jacobian

@@ -119,7 +119,7 @@ def test_defaults(tmp_path):
     cfg = load_config(write(tmp_path, with_({}, drop=("name", "bounds", "solver", "chunk_size", "figures"))))
     run = cfg.runs[0]
     assert cfg.name == "c"  # the file's stem
-    assert run.bounds.kind == "none" and run.solver.name == "exact" and run.chunk_size == 140
+    assert run.bounds.kind == "none" and run.solver.name == "exact" and run.chunk_size == 128
     assert cfg.figures.enabled and cfg.figures.queries_per_demo == 3
 
 

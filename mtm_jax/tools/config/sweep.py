@@ -31,8 +31,8 @@ on the part of the trajectory that deviates most.
 ``solver``: ``name`` (``exact``, ``lbfgsb``, ``scipy``) and ``options`` (the solver class's
 fields, e.g. ``{method: active_set, block_size: 64}`` for ``exact``; see
 :mod:`mtm_jax.tools.config.solver`). ``chunk_size``: queries per ``morph_batch`` call (the
-last chunk is padded, so one compilation serves a whole run). The default, 140, keeps the
-solver's arrays at T = 1000, D = 2 within a CPU core's L2 cache; GPUs want thousands.
+last chunk is padded, so one compilation serves a whole run). The default, 128, gives
+2-D queries one block of 256 problems of the exact solver on a CPU; GPUs want thousands.
 
 ``output``: ``dir`` (relative to the working directory; ``--out`` overrides),
 ``trajectories`` (write ``.npz`` trajectories), ``dtype`` (``float64``, or ``float32`` to
@@ -174,7 +174,8 @@ class RandomQueries(Model):
 
 class GridQueries(Model):
     """Every combination of a start-offset grid and a goal-offset grid (``points`` per
-    axis in ``[-offset, offset]``; one point where the offset is 0)."""
+    axis in ``[-offset, offset]``; one point, the centre, where ``points`` is 1 or the offset
+    is 0)."""
 
     kind: Literal["grid"] = "grid"
     points: Int(ge=1, description="grid points per axis")
@@ -371,7 +372,7 @@ class SweepFile(Model):
     queries: Queries
     bounds: Bounds = Field(default_factory=NoBounds)
     solver: Annotated[solver_spec_type(), Field(default_factory=default_solver)]
-    chunk_size: Int(ge=1, description="queries per morph_batch call") = 140
+    chunk_size: Int(ge=1, description="queries per morph_batch call") = 128
     output: OutputSpec
     figures: FigureSpec = Field(default_factory=FigureSpec)
     sweep: Optional[Annotated[dict[str, Annotated[list[Any], Field(min_length=1)]], Field(

@@ -95,7 +95,7 @@ class ChunkSolver:
 
         import mtm_jax
 
-        if self.n_devices == 1:
+        if self.n_devices == 1 or not self.solver.jittable:  # a host solver uses no device
             return mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=self.solver)
         b = len(starts)
         if b % self.n_devices:

@@ -142,7 +142,9 @@ def build_queries(run: RunSpec, file: str) -> QuerySet:
 
 
 def _grid(half_width: np.ndarray, points: int) -> np.ndarray:
-    axes = [np.linspace(-r, r, points) if r > 0 else np.zeros(1) for r in half_width]
+    # One point is the centre (np.linspace(-r, r, 1) would be -r).
+    axes = [np.linspace(-r, r, points) if r > 0 and points > 1 else np.zeros(1)
+            for r in half_width]
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.stack([m.ravel() for m in mesh], axis=-1)
 

@@ -34,7 +34,6 @@ trajectory files are written (at most one shape's worth is held twice).
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple
