@@ -95,7 +95,11 @@ def _cost_and_violation(demos, x, lower, upper):
     return cost, bound_violation(x, lower, upper, axis=1)
 
 
-def _check_switch(t_switch, b: int, t: int) -> np.ndarray:
+def _check_switch(t_switch, b: int, t: int, last: int | None = None,
+                  why: str = "samples 0 .. t_switch + 1 are kept, and at least one sample "
+                             "before the goal must be free") -> np.ndarray:
+    """``(B,)`` int32 switch samples in ``[0, last]`` (default ``T - 4``)."""
+    last = t - 4 if last is None else last
     ts = np.asarray(t_switch)
     if ts.dtype == bool or not np.issubdtype(ts.dtype, np.integer):
         raise TypeError(f"t_switch: expected integer sample indices, got dtype {ts.dtype}")
@@ -103,13 +107,11 @@ def _check_switch(t_switch, b: int, t: int) -> np.ndarray:
         ts = np.full(b, int(ts))
     if ts.shape != (b,):
         raise ValueError(f"t_switch: expected a scalar or shape ({b},), got {ts.shape}")
-    bad = (ts < 0) | (ts > t - 4)
+    bad = (ts < 0) | (ts > last)
     if bad.any():
         q = int(np.argmax(bad))
-        raise ValueError(
-            f"t_switch[{q}] = {int(ts[q])}: expected 0 <= t_switch <= T - 4 = {t - 4} (samples "
-            "0 .. t_switch + 1 are kept, and at least one sample before the goal must be free)"
-        )
+        raise ValueError(f"t_switch[{q}] = {int(ts[q])}: expected 0 <= t_switch <= "
+                         f"T - {t - last} = {last} ({why})")
     return ts.astype(np.int32)
 
 
@@ -254,15 +256,11 @@ def retime(dt, before, after, t_switch) -> Retimed:
         step = np.repeat(step[:, None], t - 1, axis=1)
     elif step.shape != (b, t - 1):
         raise ValueError(f"dt: expected a scalar, ({b},) or ({b}, {t - 1}), got {step.shape}")
-    if not (np.isfinite(step).all() and (step > 0).all()):
-        raise ValueError("dt: every time step must be finite and > 0")
-    ts = np.asarray(t_switch)
-    if ts.dtype == bool or not np.issubdtype(ts.dtype, np.integer):
-        raise TypeError(f"t_switch: expected integer sample indices, got dtype {ts.dtype}")
-    ts = np.broadcast_to(ts, (b,)) if ts.ndim == 0 else ts
-    if ts.shape != (b,) or ((ts < 0) | (ts > t - 2)).any():
-        raise ValueError(
-            f"t_switch: expected a scalar or ({b},) ints in [0, {t - 2}], got {t_switch!r}")
+    bad = ~(np.isfinite(step) & (step > 0))
+    if bad.any():
+        q, i = v.first_index(bad)
+        raise ValueError(f"dt[{q}, {i}] = {step[q, i]}: every time step must be finite and > 0")
+    ts = _check_switch(t_switch, b, t, last=t - 2, why="an interval must follow it")
     rows = np.arange(b)
     dist_old = np.max(np.abs(before[rows, ts] - before[:, -1]), axis=1)  # line 11
     dist_new = np.max(np.abs(after[rows, ts] - after[:, -1]), axis=1)  # line 17

@@ -221,12 +221,16 @@ def test_retime_errors():
     b[0, 5:] = 1.0
     with pytest.raises(ValueError, match="already at its goal"):
         retime(0.1, a, b, 3)
-    with pytest.raises(ValueError, match="dt: every time step must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"dt\[0, 0\] = 0.0: every time step must be finite"):
         retime(0.0, b, b, 3)
+    with pytest.raises(ValueError, match=r"dt\[0, 4\] = nan: every time step"):
+        retime(np.where(np.arange(9) == 4, np.nan, 0.1)[None], b, b, 3)
     with pytest.raises(ValueError, match=r"dt: expected a scalar, \(1,\) or \(1, 9\)"):
         retime(np.ones(5), b, b, 3)
-    with pytest.raises(ValueError, match="t_switch: expected a scalar"):
+    with pytest.raises(ValueError, match=r"t_switch\[0\] = 9: expected 0 <= t_switch <= T - 2 = 8"):
         retime(0.1, b, b, 9)
+    with pytest.raises(ValueError, match=r"t_switch: expected a scalar or shape \(1,\)"):
+        retime(0.1, b, b, [3, 4])
     with pytest.raises(ValueError, match="before, after: expected two"):
         retime(0.1, b, b[:, :5], 3)
     assert (retime(0.1, a, a, 3).dt == 0.1).all()  # nothing left, nothing to rescale

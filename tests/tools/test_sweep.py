@@ -363,3 +363,23 @@ def test_two_processes_split_the_chunks_and_match_one(finished, cpu_reference, t
         np.testing.assert_array_equal(
             np.load(out / f"trajectories/run0/{shape}.npz")["x"],
             np.load(cpu_reference / f"trajectories/run0/{shape}.npz")["x"])
+
+
+def test_waiting_for_other_processes_ends_when_they_stall():
+    """Process 0 of a distributed sweep does not wait forever for a process that died."""
+    from types import SimpleNamespace
+
+    from mtm_jax.tools.store import PartState
+    from mtm_jax.tools.sweep.chunks import wait_for_chunks
+
+    arrived = {1}
+    chunks = SimpleNamespace(
+        plan=SimpleNamespace(n_chunks=6, bounds=lambda k: (10 * k, 10 * k + 10)),
+        run=SimpleNamespace(name="run0"),
+        state=lambda k: PartState.OK if k in arrived else PartState.MISSING)
+    done = []
+    with pytest.raises(StoreError, match=r"run0: no chunk arrived for 0 s; still missing 2 "
+                                         r"chunks \(first \[3, 5\]\) of processes \[1\]"):
+        wait_for_chunks(chunks, 2, SimpleNamespace(update=done.append), lambda m: None,
+                        poll_s=0.01, stall_s=0.05)
+    assert done == [10]  # chunk 1 arrived and was counted

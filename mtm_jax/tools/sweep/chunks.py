@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from mtm_jax.tools.config import FileDataset, RunSpec
-from mtm_jax.tools.store import PartState, Store, load_npz, numbers_hash
+from mtm_jax.tools.store import PartState, Store, StoreError, load_npz, numbers_hash
 from mtm_jax.tools.sweep.bounds import build_bounds, chord_deviation
 from mtm_jax.tools.sweep.distribute import ChunkSolver, Plan, owns
 from mtm_jax.tools.sweep.queries import QuerySet
@@ -256,13 +256,20 @@ def _finish(chunks: RunChunks, pending, progress) -> None:
     progress.update(b - a)
 
 
-def wait_for_chunks(chunks: RunChunks, world: int, progress, log, poll_s: float = 1.0) -> None:
+def wait_for_chunks(chunks: RunChunks, world: int, progress, log, poll_s: float = 1.0,
+                    stall_s: float = 3600.0) -> None:
     """Process 0 of a multi-process sweep: wait until every chunk of the other processes
-    is written and verifies."""
+    is written and verifies.
+
+    Raises:
+        StoreError: no new chunk arrived for ``stall_s`` seconds (another process died or
+            never started): names the missing chunks and the processes that own them.
+    """
     import time
 
     missing = [k for k in range(chunks.plan.n_chunks) if not owns(k, 0, world)]
     told = False
+    last_news = time.monotonic()
     while missing:
         still = []
         for k in missing:
@@ -271,13 +278,20 @@ def wait_for_chunks(chunks: RunChunks, world: int, progress, log, poll_s: float 
                 progress.update(b - a)
             else:
                 still.append(k)
+        if len(still) < len(missing):
+            last_news = time.monotonic()
         missing = still
         if missing:
+            if time.monotonic() - last_news > stall_s:
+                owners = sorted({k % world for k in missing})
+                raise StoreError(
+                    f"{chunks.run.name}: no chunk arrived for {stall_s:.0f} s; still missing "
+                    f"{len(missing)} chunks (first {missing[:5]}) of processes {owners}: did "
+                    "they stop? Rerun them with the same command (finished chunks are kept)")
             if not told:
                 log(f"{chunks.run.name}: waiting for {len(missing)} chunks of the other processes")
                 told = True
             time.sleep(poll_s)
-
 
 __all__ = ["METRICS", "RunChunks", "chunk_metrics", "run_numbers", "solve_chunks",
            "trajectory_rel", "wait_for_chunks"]
