@@ -13,7 +13,9 @@ certificate) -> ``solvers`` -> ``morph`` -> ``obstacles``, ``avoid`` -> ``replan
 
 The public names are imported on first use (PEP 562), so that ``mtm --version`` and the
 CLI's help do not import JAX; ``import mtm_jax`` followed by any public name behaves as
-an eager import.
+an eager import. Two modules share their name with a function they define: ``mtm_jax.morph``
+and ``mtm_jax.avoid`` are the functions; reach the modules themselves with
+``importlib.import_module("mtm_jax.morph")``.
 """
 
 import importlib
