@@ -67,7 +67,9 @@ def _parse_args(argv=None):
                    help="pytorch-kinematics: targets per solve call (the unit of progress, "
                         "resume and of the retry when a call raises); smaller batches slow it "
                         "down (3.3x at 1000 than at 10000 on the Katana)")
-    p.add_argument("--skip-pk", action="store_true", help="run only our solver")
+    p.add_argument("--skip-pk", action="store_true",
+                   help="run only our solver (its answers are still checked by "
+                        "pytorch-kinematics' FK: the dev extra is needed)")
     p.add_argument("--out", type=Path, default=Path("results/bench_ik.json"))
     p.add_argument("--fresh", action="store_true", help="ignore an existing results file")
     return p.parse_args(argv)
