@@ -286,6 +286,23 @@ class _Batch:
             for w in work:
                 out[w[0]] = self._replan([items[w[0]]])[0]
             return out
+        # A re-plan that still crosses an obstacle is not used (as the initial plan would
+        # not be): the arm keeps its plan and the event is reported as not applied.
+        solved = []
+        for w, p in zip(work, plans):
+            n, i, k, _, _, spheres = w
+            if p.collision_free:
+                solved.append((w, p))
+                continue
+            if items[n][1][0] == "obstacle":
+                self.queries[i].spheres = spheres  # known from now on, though not avoided
+            out[n] = dict(sample=k, applied=False,
+                          note=f"no collision-free re-plan ({p.note}): the plan is kept")
+        if not solved:
+            return out
+        work, plans = [w for w, _ in solved], [p for _, p in solved]
+        rows = [w[1] for w in work]
+        ks = np.array([w[2] for w in work])
         poses = [task_to_poses(p.x, self.queries[i].rotation_ref)[k + 1:]
                  for p, i, k in zip(plans, rows, ks)]
         seeds = np.stack([np.clip(self.joints_now(i), self.sim.robot.lower,
@@ -321,8 +338,8 @@ class _Batch:
         q.plan, q.joints, q.goal, q.spheres = new.x, joints, goal, spheres
         q.ik_ok = q.ik_ok.copy()
         q.ik_ok[k + 2:] = ok[1:]
-        notes = [n for n in (note, new.note if not new.collision_free else "") if n]
-        if kind == "obstacle" and new.collision_free:
+        notes = [note] if note else []
+        if kind == "obstacle":
             notes.append("avoided")
         return dict(sample=k, ratio=ratio, ik_failures=failures, note="; ".join(notes))
 

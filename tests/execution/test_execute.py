@@ -252,3 +252,22 @@ def test_obstacle_containing_the_start_is_an_error(katana_sim, letter, ends):
                                           "goal"):
         execute(katana_sim, letter, *ends, DURATION, obstacle_dims=(0, 1), events=[
             ObstacleAppears(1.0, mtm_jax.Spheres(ends[1][None, :2, 3], np.array([0.01])))])
+
+
+def test_an_obstacle_that_cannot_be_avoided_is_not_applied(katana_sim, letter, ends, nominal):
+    """Eight overlapping circles around the goal (the goal outside each): no path reaches the
+    goal without crossing one, so the re-plan cannot be collision-free. The event must count
+    as not applied and the arm keep its plan, never a SUCCESS through the obstacle."""
+    a = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    centres = ends[1][:2, 3] + 0.008 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    radii = np.full(8, 0.006)
+    gaps = np.linalg.norm(centres - np.roll(centres, 1, axis=0), axis=1)
+    assert np.all(gaps < 2 * radii)  # a closed ring ...
+    assert np.all(np.linalg.norm(centres - ends[1][:2, 3], axis=1) > radii)  # ... around it
+    log = execute(katana_sim, letter, *ends, DURATION, obstacle_dims=(0, 1),
+                  events=[ObstacleAppears(2.0, mtm_jax.Spheres(centres, radii))])
+    (ev,) = log.events
+    assert not ev.applied and "no collision-free re-plan" in ev.note
+    assert log.metrics["events_not_applied"] == 1
+    assert log.status == Status.EVENT_NOT_APPLIED
+    np.testing.assert_array_equal(log.plan, nominal.plan)
