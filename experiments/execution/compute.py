@@ -264,8 +264,10 @@ def compute_chunk(cfg, sim, demo: np.ndarray, chunk: list) -> list[dict]:
         extra = dict(extra)
         release = extra.pop("_release", None)
         extra["release_speed_ratio"] = None
-        if release is not None:
-            speed = np.linalg.norm(log.tcp_vel[log.t >= release], axis=1)
+        after = log.t >= release if release is not None else None
+        if after is not None and after.any():  # (a release after the log's end: none; the
+            # hold's end is then an event not applied, in the record's status)
+            speed = np.linalg.norm(log.tcp_vel[after], axis=1)
             extra["release_speed_ratio"] = float(speed.max() / nom.metrics["peak_tcp_speed"])
         extra["acceleration_vs_nominal"] = (log.metrics["peak_tcp_acceleration"]
                                             / nom.metrics["peak_tcp_acceleration"])

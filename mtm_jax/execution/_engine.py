@@ -394,8 +394,20 @@ class _Batch:
                                             (idx[free], end[free], True)):
                     if rows.size:
                         self.advance(rows, ends, is_free)
-        for q, d in zip(self.queries, self.done):
+        for i, (q, d) in enumerate(zip(self.queries, self.done)):
             q.done_step = int(d)
+            self.log_unreached(i)
+
+    def log_unreached(self, i: int) -> None:
+        """Log the events of execution ``i`` scheduled at or after its last step (the run
+        stopped ``settle`` after the phase reached its end) as not applied."""
+        q, end = self.queries[i], int(self.step[i])
+        for step, _, kind, _, _ in q.events[self.next_event[i]:]:
+            q.applied.append(AppliedEvent(
+                kind=kind, t=step * self.h, step=step, phase=float(self.sample[i]), sample=-1,
+                ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=False,
+                note=f"execution ended before the event (last step {end})"))
+        self.next_event[i] = len(q.events)
 
     def advance(self, rows: np.ndarray, ends: np.ndarray, free: bool) -> None:
         """Simulate the executions ``rows`` from their steps to ``ends`` (one rollout), keep

@@ -271,3 +271,29 @@ def test_an_obstacle_that_cannot_be_avoided_is_not_applied(katana_sim, letter, e
     assert log.metrics["events_not_applied"] == 1
     assert log.status == Status.EVENT_NOT_APPLIED
     np.testing.assert_array_equal(log.plan, nominal.plan)
+
+
+def test_events_after_the_end_are_logged_as_not_applied(katana_sim, letter, ends, moved_goal):
+    """Without settling the run stops when the phase reaches its end, at t = DURATION (step
+    4000, the last row is 3999): a goal move at DURATION comes after it and must be logged
+    as not applied, not dropped."""
+    log = execute(katana_sim, letter, *ends, DURATION, events=[GoalMove(DURATION, moved_goal)],
+                  options=ExecuteOptions(settle=0.0))
+    assert len(log.t) == round(DURATION / H)
+    (ev,) = log.events
+    assert (ev.kind, ev.step, ev.applied) == ("goal_move", round(DURATION / H), False)
+    assert "execution ended before the event" in ev.note
+    assert log.metrics["events_not_applied"] == 1 and log.status == Status.EVENT_NOT_APPLIED
+    assert _goal_error(log, ends[1]) < 1e-3  # still heading to the old goal
+
+
+def test_a_release_after_the_log_has_no_release_speed(katana_sim, letter, ends):
+    from types import SimpleNamespace
+
+    from experiments.execution.compute import compute_chunk
+
+    chunk = [(ends[0], ends[1], [], {"_release": 100.0}),
+             (ends[0], ends[1], [], {"_release": 1.0})]
+    recs = compute_chunk(SimpleNamespace(duration=DURATION), katana_sim, letter, chunk)
+    assert recs[0]["extra"]["release_speed_ratio"] is None
+    assert 0.0 < recs[1]["extra"]["release_speed_ratio"] <= 1.0  # the same run: its own peak
