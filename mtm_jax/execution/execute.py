@@ -240,8 +240,9 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
                     raise ValueError(f"{label}{where}: sphere {hit} contains the {what} "
                                      f"position {pose[:3, 3].tolist()}")
 
-    # Algorithm 4 lines 1-8, batched. Each query's start, goal and moved goals in task space
-    # (unwrapped along that order), in the frame of its demo.
+    # Algorithm 4 lines 1-8, batched. Each query's start, goal and moved goals in task space,
+    # in the frame of its demo, each rotation vector the one of its rotation nearest the
+    # demo's (start: its first sample; goals: its last), so no whole tool turn is added.
     points = [[starts[i], goals[i]] + [np.asarray(ev.goal, dtype=np.float64)
                                        for ev in per_events[i] if isinstance(ev, GoalMove)]
               for i in range(b)]
@@ -256,6 +257,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         x_demo, rot_ref = [p[0] for p in pairs], [p[1] for p in pairs]
         x_points = np.stack([poses_to_task(points[i], reference=rot_ref[i])[0]
                              for i in range(b)])
+    x_points = np.array(x_points)
+    near = np.stack([np.concatenate([x[:1, 3:], np.repeat(x[-1:, 3:], width - 1, axis=0)])
+                     for x in x_demo])
+    x_points[..., 3:] = _nearest_turn(x_points[..., 3:], near)
     plans = _planning.plan_batch(np.stack(x_demo), x_points[:, 0], x_points[:, 1],
                                  per_obstacles, dims)
     queries, joints_targets = [], []
@@ -297,6 +302,23 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
     rows, _ = _engine.run(sim, queries, cfg)
     tool_axis = (0.0, 0.0, 1.0)
     return [_log_of(sim, q, r, mask, tool_axis, opts, t) for q, r in zip(queries, rows)]
+
+
+def _nearest_turn(r: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Of the rotation vectors of the rotations ``r`` ``(..., 3)`` (rad), the ones nearest
+    ``a`` ``(..., 3)``.
+
+    Those of the rotation by ``theta = |r|`` about ``u`` are ``(theta + 2 pi k) u`` for whole
+    ``k``; the distance to ``a`` is smallest at ``k = round((u . a - theta) / (2 pi))``. For
+    the identity (``theta = 0``) every direction ``u`` is one: ``u`` is ``a``'s own.
+    """
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    norm_a = np.linalg.norm(a, axis=-1, keepdims=True)
+    tiny = theta < 1e-12
+    u = np.where(tiny, a / np.where(norm_a > 0, norm_a, 1.0), r / np.where(tiny, 1.0, theta))
+    theta = np.where(tiny, 0.0, theta)
+    k = np.round((np.sum(u * a, axis=-1, keepdims=True) - theta) / (2.0 * np.pi))
+    return np.where(k == 0, r, (theta + 2.0 * np.pi * k) * u)
 
 
 def _check_spheres(spheres, d: int, label: str) -> None:

@@ -297,3 +297,21 @@ def test_a_release_after_the_log_has_no_release_speed(katana_sim, letter, ends):
     recs = compute_chunk(SimpleNamespace(duration=DURATION), katana_sim, letter, chunk)
     assert recs[0]["extra"]["release_speed_ratio"] is None
     assert 0.0 < recs[1]["extra"]["release_speed_ratio"] <= 1.0  # the same run: its own peak
+
+
+def test_a_goal_on_the_demo_adds_no_tool_turn(katana_sim, letter):
+    """A demo turning the tool 1.5 pi about the vertical (the marker axis stays down, so the
+    5-joint arm follows with ``position+axis``): its task-space rotation runs over more than
+    pi, and the start and goal poses equal to its own ends must come out at its own
+    task-space end values (not 2 pi away), so the morph is the demo itself."""
+    a = np.linspace(0.0, 1.5 * np.pi, len(letter))
+    c, s = np.cos(a), np.sin(a)
+    turn = np.zeros((len(a), 3, 3))
+    turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1], turn[:, 2, 2] = c, -s, s, c, 1
+    demo = np.array(letter)
+    demo[:, :3, :3] = turn @ letter[:, :3, :3]
+    log = execute(katana_sim, demo, demo[0], demo[-1], DURATION)
+    assert np.ptp(log.demo[:, 3:], axis=0).max() > np.pi  # the case that wrapped
+    np.testing.assert_allclose(log.plan_initial[[0, -1]], log.demo[[0, -1]], atol=1e-9)
+    np.testing.assert_allclose(log.plan_initial, log.demo, atol=1e-6)
+    assert log.status == Status.SUCCESS
