@@ -74,7 +74,6 @@ class Query:
     applied: list = field(default_factory=list)
     done_step: int = -1
     max_steps: int = 0
-    initial_ik_failures: int = 0
 
 
 @dataclass(frozen=True)
@@ -161,7 +160,6 @@ class _Batch:
         self.done = np.full(b, -1, dtype=np.int64)  # step at which the phase reached its end
         for q in queries:
             q.plan_initial = q.plan.copy()
-            q.initial_ik_failures = int(np.sum(~q.ik_ok))
             q.max_steps = int(np.ceil(_max_time(q, cfg.settle) / h))
         self.limit = np.array([q.max_steps for q in queries], dtype=np.int64)  # last step
         self.active = np.ones(b, dtype=bool)

@@ -72,7 +72,9 @@ class AppliedEvent(NamedTuple):
         sample: the switch sample ``k = floor(phase)`` of a re-plan (samples ``0 .. k + 1``
             kept), else -1.
         ratio: the time-step ratio applied (``dt <- dt * ratio``; 1 if none).
-        ik_failures: samples of the re-planned remainder whose IK failed.
+        ik_failures: samples of the re-planned remainder whose IK failed (a later re-plan
+            may replace them before they are reached: the log's ``ik_failures`` metric
+            counts those of the plan as executed).
         qd_ref_jump: rad/s, the largest jump of the reference's joint velocity at this
             instant (0 for a C1 reference; the paper's re-timing makes one).
         applied: False if the event could not be applied (``note`` says why).

@@ -354,7 +354,7 @@ def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, mask: str, tool_axis,
     metrics = compute_metrics(log, robot=sim.robot, mask=mask, tool_axis=tool_axis,
                               duration=q.duration, reach_tolerance=opts.reach_tolerance,
                               velocity_limit=sim.velocity_limit, effort_limit=sim.effort_limit,
-                              phase_end=t - 1, initial_ik_failures=q.initial_ik_failures)
+                              phase_end=t - 1)
     return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance))
 
 

@@ -98,8 +98,7 @@ def _axis_angle(a: np.ndarray, b: np.ndarray) -> float:
 
 def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration: float,
                     reach_tolerance: float, velocity_limit: np.ndarray,
-                    effort_limit: np.ndarray, phase_end: float,
-                    initial_ik_failures: int) -> dict:
+                    effort_limit: np.ndarray, phase_end: float) -> dict:
     """The numbers of one execution.
 
     Keys (lengths in m, angles in rad, times in s):
@@ -115,8 +114,8 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
             sample (NaN if it never did).
         peak_tcp_speed, peak_tcp_acceleration: over the whole run (acceleration by differences
             of the TCP velocity over one step).
-        ik_failures: failed IK samples, of the initial plan (``initial_ik_failures``) and of
-            every re-plan together.
+        ik_failures: failed IK samples of the joint plan as executed (``~ik_success``: a
+            sample a re-plan replaced before it was reached does not count).
         joint_limit_steps: steps at which a joint-limit constraint acted;
         max_limit_violation: largest excursion of a joint beyond its limits (rad).
         effort_saturation_steps: steps at which some joint's actuator force was at its effort
@@ -169,7 +168,7 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
         "nominal_duration": float(duration),
         "peak_tcp_speed": float(np.max(np.linalg.norm(log.tcp_vel, axis=1))),
         "peak_tcp_acceleration": float(np.max(acc)),
-        "ik_failures": int(initial_ik_failures + sum(e.ik_failures for e in log.events)),
+        "ik_failures": int(np.sum(~np.asarray(log.ik_success, dtype=bool))),
         "joint_limit_steps": int(np.sum(np.any(log.limit_force != 0.0, axis=1))),
         "max_limit_violation": float(np.max(violation)),
         "effort_saturation_steps": int(np.sum(np.any(saturated, axis=1))),

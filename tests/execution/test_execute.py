@@ -315,3 +315,22 @@ def test_a_goal_on_the_demo_adds_no_tool_turn(katana_sim, letter):
     np.testing.assert_allclose(log.plan_initial[[0, -1]], log.demo[[0, -1]], atol=1e-9)
     np.testing.assert_allclose(log.plan_initial, log.demo, atol=1e-6)
     assert log.status == Status.SUCCESS
+
+
+def test_ik_failures_replaced_before_they_are_reached_do_not_count(katana_sim, letter, ends,
+                                                                    moved_goal):
+    """Two goal moves at one instant: the first to a tilted goal (the tool axis out of the
+    arm's plane: the IK of its remainder fails), the second, from the same sample, to a goal
+    the arm can follow. None of the first's failed samples is executed, so the run has no IK
+    failure and reaches the second goal."""
+    robot = katana_sim.robot
+    qg = robot.ik(ends[1][None], mask="position+axis").q[0]
+    tilted = robot.fk(qg + [0, 0, 0, -0.3, 0])
+    log = execute(katana_sim, letter, *ends, DURATION,
+                  events=[GoalMove(2.0, tilted), GoalMove(2.0, moved_goal)])
+    first, second = log.events
+    assert first.applied and first.ik_failures > 0  # the case: failures re-planned away
+    assert second.applied and second.sample == first.sample and second.ik_failures == 0
+    assert np.all(log.ik_success) and log.metrics["ik_failures"] == 0
+    assert _goal_error(log, moved_goal) < 1e-4
+    assert log.status == Status.SUCCESS
