@@ -53,6 +53,9 @@ class ExecuteOptions(NamedTuple):
             phase (the plan's point nearest the TCP) [0.05].
         reach_tolerance: m, for ``time_to_goal`` [1e-3].
         goal_tolerance: m, for ``status`` [1e-4].
+        goal_rotation_tolerance: rad, for ``status`` with ``mask`` ``"pose"`` (the full
+            rotation angle) or ``"position+axis"`` (the tool-axis angle) [1e-3]: about what
+            ``goal_tolerance`` is at 0.1 m from the TCP.
         ik_position_tolerance, ik_rotation_tolerance: of every IK solve [1e-6 m, 1e-5 rad].
         reach_restarts: random IK restarts when checking that start and goals are reachable
             [64].
@@ -70,6 +73,7 @@ class ExecuteOptions(NamedTuple):
     retreat_time: float = 0.05
     reach_tolerance: float = 1e-3
     goal_tolerance: float = 1e-4
+    goal_rotation_tolerance: float = 1e-3
     ik_position_tolerance: float = 1e-6
     ik_rotation_tolerance: float = 1e-5
     reach_restarts: int = 64
@@ -355,7 +359,8 @@ def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, mask: str, tool_axis,
                               duration=q.duration, reach_tolerance=opts.reach_tolerance,
                               velocity_limit=sim.velocity_limit, effort_limit=sim.effort_limit,
                               phase_end=t - 1)
-    return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance))
+    return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance, mask,
+                                                          opts.goal_rotation_tolerance))
 
 
 def _quat_to_matrix(quat: np.ndarray) -> np.ndarray:

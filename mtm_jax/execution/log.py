@@ -37,7 +37,8 @@ class ExecutionLog(NamedTuple):
         metrics: dict of floats, ints and bools (see :func:`compute_metrics`).
         status: int, a :class:`mtm_jax.results.Status` code: ``SUCCESS``, or the first of
             ``IK_NOT_CONVERGED``, ``EVENT_NOT_APPLIED``, ``JOINT_LIMIT``, ``GOAL_NOT_REACHED``
-            that applies.
+            (position or, with an orientation mask, rotation at the end; see
+            :func:`status_of`) that applies.
     """
 
     t: np.ndarray
@@ -179,8 +180,14 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
     }
 
 
-def status_of(metrics: dict, goal_tolerance: float) -> int:
-    """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`)."""
+def status_of(metrics: dict, goal_tolerance: float, mask: str,
+              goal_rotation_tolerance: float) -> int:
+    """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`).
+
+    The goal is reached when ``goal_error <= goal_tolerance`` (m) and, for the masks that
+    track an orientation (``"pose"``, ``"position+axis"``), ``goal_rotation_error <=
+    goal_rotation_tolerance`` (rad).
+    """
     if metrics["ik_failures"] > 0:
         return int(Status.IK_NOT_CONVERGED)
     if metrics["events_not_applied"] > 0:
@@ -188,5 +195,7 @@ def status_of(metrics: dict, goal_tolerance: float) -> int:
     if metrics["joint_limit_steps"] > 0 or metrics["max_limit_violation"] > 0:
         return int(Status.JOINT_LIMIT)
     if not metrics["goal_error"] <= goal_tolerance:
+        return int(Status.GOAL_NOT_REACHED)
+    if mask != "position" and not metrics["goal_rotation_error"] <= goal_rotation_tolerance:
         return int(Status.GOAL_NOT_REACHED)
     return int(Status.SUCCESS)

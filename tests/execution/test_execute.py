@@ -334,3 +334,26 @@ def test_ik_failures_replaced_before_they_are_reached_do_not_count(katana_sim, l
     assert np.all(log.ik_success) and log.metrics["ik_failures"] == 0
     assert _goal_error(log, moved_goal) < 1e-4
     assert log.status == Status.SUCCESS
+
+
+@pytest.mark.parametrize("mask, rotation_error, status", [
+    ("pose", 0.01, Status.GOAL_NOT_REACHED),
+    ("position+axis", 0.01, Status.GOAL_NOT_REACHED),
+    ("pose", 5e-4, Status.SUCCESS),
+    ("position", float("nan"), Status.SUCCESS),  # no orientation tracked
+])
+def test_the_status_checks_the_goal_orientation(mask, rotation_error, status):
+    from mtm_jax.execution.log import status_of
+
+    metrics = dict(ik_failures=0, events_not_applied=0, joint_limit_steps=0,
+                   max_limit_violation=0.0, goal_error=1e-6, goal_rotation_error=rotation_error)
+    assert status_of(metrics, 1e-4, mask, 1e-3) == status
+
+
+def test_execute_applies_the_rotation_tolerance(katana_sim, letter, ends, nominal):
+    rot = nominal.metrics["goal_rotation_error"]
+    assert nominal.status == Status.SUCCESS and 0.0 < rot < 1e-3
+    strict = execute(katana_sim, letter, *ends, DURATION,
+                     options=ExecuteOptions(goal_rotation_tolerance=rot / 2))
+    assert strict.metrics["goal_rotation_error"] == rot
+    assert strict.status == Status.GOAL_NOT_REACHED
