@@ -102,13 +102,16 @@ def joints(robot, poses: list, q0: np.ndarray | None, mask: str, ik_options: dic
 def paper_ratio(dt: float, before: np.ndarray, after: np.ndarray, k: int) -> tuple[float, str]:
     """Lines 11, 17-18: ``dist_new / dist_old`` of the joint samples (``mtm_jax.retime``).
 
-    Returns ``(ratio, note)``; where the paper's ratio is undefined (the old remainder has
-    zero length but the new does not) the ratio is 1 and the note says so.
+    Returns ``(ratio, note)``; where the paper's ratio is undefined (the old remainder's
+    chord ``max_j |E_k - E_T|`` is zero but the new one's is not) the ratio is 1 and the note
+    says so. Any other error of ``retime`` propagates.
     """
-    try:
-        out = mtm_jax.retime(dt, before[None], after[None], np.int64(k))
-    except ValueError as exc:
-        return 1.0, f"paper ratio undefined ({exc}); time step kept"
+    dist_old = np.max(np.abs(before[k] - before[-1]))
+    dist_new = np.max(np.abs(after[k] - after[-1]))
+    if dist_old == 0 and dist_new > 0:
+        return 1.0, (f"paper ratio undefined (dist_old = 0 at sample {k}, dist_new = "
+                     f"{dist_new:.6g} rad); time step kept")
+    out = mtm_jax.retime(dt, before[None], after[None], np.int64(k))
     return float(np.asarray(out.ratio)[0]), ""
 
 

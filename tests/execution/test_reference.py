@@ -137,3 +137,25 @@ def test_nearest_samples_against_a_dense_search():
             if d.min() < best[0]:
                 best = (d.min(), k + u[np.argmin(d)])
         assert got[r] == pytest.approx(min(best[1], sigma[r]), abs=1e-4)
+
+
+def test_paper_ratio_by_hand_and_its_undefined_case():
+    """Lines 11 and 17 by hand (chords ``max_j |E_k - E_T|``); an old remainder already at
+    its end with a new one that moves has no ratio (1, said in the note); any other bad
+    input is an error, not a kept time step."""
+    from mtm_jax.execution._planning import paper_ratio
+
+    before = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0], [3.0, 1.0]])
+    after = before.copy()
+    after[2:] = [[2.5, 1.0], [4.0, 2.0]]
+    ratio, note = paper_ratio(0.01, before, after, 1)
+    assert ratio == pytest.approx(max(3.0, 1.5) / max(2.0, 0.5)) and note == ""
+    still = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0]])
+    moved = still.copy()
+    moved[2:] = [[1.2, 1.0], [1.5, 0.8]]
+    ratio, note = paper_ratio(0.01, still, moved, 1)
+    assert ratio == 1.0 and "paper ratio undefined" in note and "dist_old = 0" in note
+    with pytest.raises(ValueError, match="dt"):
+        paper_ratio(-0.01, before, after, 1)
+    with pytest.raises(ValueError, match="t_switch"):
+        paper_ratio(0.01, before, after, 3)
