@@ -28,9 +28,7 @@ Run it with ``mtm execute CONFIG [--out DIR]`` or ``python -m experiments.execut
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -41,7 +39,7 @@ from experiments.execution import plots as _plots
 from experiments.execution.compute import letter_on_board, robustness_outcomes
 from experiments.execution.config import DemoConfig, ExecutionConfig
 from mtm_jax.tools import report
-from mtm_jax.tools.config import ConfigError, load_yaml, validate
+from mtm_jax.tools.config import load_yaml, validate
 from mtm_jax.tools.progress import Progress
 from mtm_jax.tools.store import PartState, Store, json_bytes, load_npz, open_experiment
 
@@ -186,19 +184,5 @@ def _robustness(cfg, store, numbers, demo, sim, progress):
     return names, records, dict(stats), computed, parts
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.execution",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out", default=None, help="output folder (default: out_dir)")
-    args = parser.parse_args(argv)
-    try:
-        print(f"results in {run(args.config, args.out)}")
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-__all__ = ["DemoConfig", "ExecutionConfig", "letter_on_board", "load_config", "main",
+__all__ = ["DemoConfig", "ExecutionConfig", "letter_on_board", "load_config",
            "robustness_outcomes", "run"]

@@ -1,5 +1,7 @@
-"""``python -m experiments.execution CONFIG [--out DIR]``."""
+"""``python -m experiments.execution CONFIG [--out DIR]``: ``mtm execute CONFIG [--out DIR]``."""
 
-from experiments.execution import main
+import sys
 
-raise SystemExit(main())
+from mtm_jax.tools.cli import main
+
+raise SystemExit(main(["execute", *sys.argv[1:]]))

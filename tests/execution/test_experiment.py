@@ -130,3 +130,14 @@ render: false
     assert summary["drawn"] == 3 + summary["unreachable_draws"]
     run(str(_write(tmp_path / "b.yaml", text.replace("CHUNK", "3"))), str(out), progress="off")
     assert read_csv(first / "results.csv") == rows
+
+
+def test_python_m_is_the_cli(tmp_path):
+    """``python -m experiments.execution`` is ``mtm execute``: a bad config is one error line
+    naming the key (exit 2), no traceback."""
+    path = _write(tmp_path / "c.yaml", "name: x\nexperiment: dance\n")
+    out = subprocess.run([sys.executable, "-m", "experiments.execution", str(path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 2
+    assert "mtm execute: error:" in out.stderr and "experiment: expected one of" in out.stderr
+    assert "Traceback" not in out.stderr
