@@ -44,7 +44,8 @@ class ExecuteOptions(NamedTuple):
         settle: s simulated after the phase reached the goal sample [0.5].
         ease_time: s of nominal motion over which the reference eases in at the start and out
             at the goal (rest to rest, :func:`~mtm_jax.execution.phase.warp`) [0.1].
-        monitor_period: s between supervisor ticks (phase stopping update) [0.01].
+        monitor_period: s between supervisor ticks (phase stopping update), at least the
+            simulation time step, rounded to whole steps [0.01].
         phase_stop: slow the phase when the TCP falls behind [True].
         stop_free, stop_scale: m, the phase-stopping law ``g(e)`` of :mod:`.phase`
             [1e-3, 1e-3].
@@ -160,6 +161,7 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         raise TypeError(f"options: expected ExecuteOptions, got {type(opts).__name__}")
     if not isinstance(sim, SimRobot):
         raise TypeError(f"sim: expected a SimRobot (build_model), got {type(sim).__name__}")
+    _check_options(opts, sim.timestep)
     robot = sim.robot
     if mask not in MASKS:
         raise ValueError(f"mask: expected one of {MASKS}, got {mask!r}")
@@ -183,7 +185,11 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         raise ValueError(f"demo: expected (T, 4, 4) or ({b}, T, 4, 4) with T >= 4, got "
                          f"{np.shape(demo)}")
     t = demos.shape[1]
-    durations = np.broadcast_to(np.asarray(duration, dtype=np.float64), (b,))
+    try:
+        durations = np.broadcast_to(np.asarray(duration, dtype=np.float64), (b,))
+    except (TypeError, ValueError):
+        raise ValueError(f"duration: expected a scalar or ({b},) values in s (one per "
+                         f"execution), got {np.shape(duration)}") from None
     if not np.all(np.isfinite(durations) & (durations > 0)):
         raise ValueError(f"duration: expected finite values > 0 (s), got {duration!r}")
     per_events = [()] * b if events is None else list(events)
@@ -306,6 +312,35 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
     rows, _ = _engine.run(sim, queries, cfg)
     tool_axis = (0.0, 0.0, 1.0)
     return [_log_of(sim, q, r, mask, tool_axis, opts, t) for q, r in zip(queries, rows)]
+
+
+_POSITIVE = ("ease_time", "monitor_period", "stop_scale", "phase_time_constant",
+             "retreat_time", "reach_tolerance", "goal_tolerance", "goal_rotation_tolerance",
+             "ik_position_tolerance", "ik_rotation_tolerance")
+_NON_NEGATIVE = ("settle", "stop_free")
+
+
+def _check_options(opts: ExecuteOptions, timestep: float) -> None:
+    """Each field of ``opts`` as documented; errors name ``options.<field>``."""
+    def real(value) -> bool:
+        return (isinstance(value, (int, float, np.integer, np.floating))
+                and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value)))
+
+    for name in _POSITIVE + _NON_NEGATIVE:
+        value = getattr(opts, name)
+        if not (real(value) and (value > 0 if name in _POSITIVE else value >= 0)):
+            bound = "> 0" if name in _POSITIVE else ">= 0"
+            raise ValueError(f"options.{name}: expected a finite number {bound}, got {value!r}")
+    if opts.monitor_period < timestep:
+        raise ValueError(f"options.monitor_period: expected at least the simulation time step "
+                         f"{timestep} s, got {opts.monitor_period!r}")
+    if not isinstance(opts.phase_stop, (bool, np.bool_)):
+        raise TypeError(f"options.phase_stop: expected a bool, got {opts.phase_stop!r}")
+    for name, low in (("reach_restarts", 0), ("seed", 0), ("threads", 1)):
+        value = getattr(opts, name)
+        if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+                and value >= low):
+            raise ValueError(f"options.{name}: expected an integer >= {low}, got {value!r}")
 
 
 def _nearest_turn(r: np.ndarray, a: np.ndarray) -> np.ndarray:

@@ -236,6 +236,18 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
     (dict(duration=-1.0), "duration"),
     (dict(obstacle_dims=(0, 3)), "obstacle_dims"),
     (dict(options=ExecuteOptions(ease_time=3.0)), "ease_time"),
+    (dict(options=ExecuteOptions(phase_time_constant=0.0)), r"options\.phase_time_constant: "
+                                                            "expected a finite number > 0"),
+    (dict(options=ExecuteOptions(stop_scale=-1e-3)), r"options\.stop_scale"),
+    (dict(options=ExecuteOptions(retreat_time=0)), r"options\.retreat_time"),
+    (dict(options=ExecuteOptions(monitor_period=float("inf"))), r"options\.monitor_period"),
+    (dict(options=ExecuteOptions(monitor_period=1e-4)), r"options\.monitor_period: expected "
+                                                        "at least the simulation time step"),
+    (dict(options=ExecuteOptions(settle=-0.1)), r"options\.settle: expected a finite number "
+                                                ">= 0"),
+    (dict(options=ExecuteOptions(threads=0)), r"options\.threads: expected an integer >= 1"),
+    (dict(options=ExecuteOptions(phase_stop="yes")), r"options\.phase_stop"),
+    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar or \(1,\)"),
 ])
 def test_bad_input_is_an_error_before_simulating(katana_sim, letter, ends, change, match):
     args = dict(start=ends[0], goal=ends[1], duration=DURATION)
