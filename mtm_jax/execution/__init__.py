@@ -11,8 +11,8 @@ A MuJoCo model of the project's robots (:func:`build_model`), a C2 joint referen
                   events=[GoalMove(2.0, new_goal_pose)])
     log.metrics["goal_error"], log.events
 
-Needs the ``sim`` extra (``pip install -e ".[sim]"``: MuJoCo) and the ``robot`` extra;
-``import mtm_jax`` never imports this package.
+Needs the ``sim`` extra (``pip install -e ".[sim]"``: MuJoCo); ``import mtm_jax`` never
+imports this package.
 """
 
 from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears, Push

@@ -68,7 +68,9 @@ class AppliedEvent(NamedTuple):
         t: s, the simulation time at which it was applied (the event's time rounded to the
             nearest step).
         step: the simulation step.
-        phase: the phase ``s`` (samples) at that time.
+        phase: ``sigma`` at that time (samples of the plan, as the log's ``phase``: the
+            phase ``s`` through the rest-to-rest warp); for an event after the end, at the
+            end.
         sample: the switch sample ``k = floor(phase)`` of a re-plan (samples ``0 .. k + 1``
             kept), else -1.
         ratio: the time-step ratio applied (``dt <- dt * ratio``; 1 if none).

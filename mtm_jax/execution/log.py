@@ -23,7 +23,9 @@ class ExecutionLog(NamedTuple):
         tcp, tcp_ref: ``(N, 4, 4)`` TCP pose (MuJoCo's site) and the reference's TCP pose
             (forward kinematics of ``q_ref``).
         tcp_vel: ``(N, 3)`` TCP linear velocity (m/s).
-        phase: ``(N,)`` the phase ``s`` (samples of the plan).
+        phase: ``(N,)`` ``sigma``, where the reference is on the plan, in samples (``0 ..
+            T - 1``, sample ``k`` at ``sigma = k``): the phase ``s`` through the rest-to-rest
+            warp (:func:`~mtm_jax.execution.phase.warp`).
         joint_force: ``(N, J)`` total actuator force on each joint (N m).
         limit_force: ``(N, J)`` joint-limit constraint force (non-zero: at a limit).
         demo: ``(T, 6)`` the demo in task space (position m, rotation vector rad).

@@ -1,11 +1,10 @@
 """Shared simulated robots and demos for the execution tests (one of each per session, so the
-compiled IK and the MuJoCo models are reused). Needs the ``sim`` and ``robot`` extras."""
+compiled IK and the MuJoCo models are reused). Needs the ``sim`` extra."""
 
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
-pytest.importorskip("pytorch_kinematics")
 
 
 @pytest.fixture(scope="session")
