@@ -230,6 +230,20 @@ class RobustnessConfig(_Common):
     experiment: Literal["robustness"] = "robustness"
     robustness: RobustnessSpec = Field(default_factory=RobustnessSpec)
 
+    @model_validator(mode="after")
+    def _lengths(self):
+        # A hold or push starts at a uniform time in [0.05, 1] * duration - its length, so
+        # it fits in the motion only up to 0.95 * duration; a zero length is no event.
+        top = 0.95 * self.duration
+        for key in ("hold_length", "push_length"):
+            low, high = getattr(self.robustness, key)
+            if not low > 0:
+                raise fail(f"expected a length > 0 s, got {low}", "robustness", key, 0)
+            if high > top:
+                raise fail(f"expected a length <= 0.95 * duration = {top:g} s, got {high}",
+                           "robustness", key, 1)
+        return self
+
 
 ExecutionConfig = variants("experiment", GeneralizationConfig, ObstacleConfig, GoalMoveConfig,
                            RobustnessConfig)

@@ -28,6 +28,10 @@ def test_shipped_configs_load(name):
     ("name: x\nexperiment: generalization\nduration: -1\n", "duration"),
     ("name: x\nexperiment: generalization\nspeed: 3\n", "speed"),
     ("name: x\nexperiment: dance\n", "experiment"),
+    ("name: x\nexperiment: robustness\nduration: 1.0\nrobustness: {hold_length: [0.2, 0.96]}\n",
+     r"robustness\.hold_length\[1\]: expected a length <= 0.95 \* duration = 0.95 s"),
+    ("name: x\nexperiment: robustness\nrobustness: {push_length: [0.0, 0.3]}\n",
+     r"robustness\.push_length\[0\]: expected a length > 0 s"),
 ])
 def test_bad_configs_name_the_key(tmp_path, text, match):
     path = tmp_path / "c.yaml"
