@@ -74,7 +74,6 @@ class Query:
     applied: list = field(default_factory=list)
     done_step: int = -1
     max_steps: int = 0
-    initial_ik_failures: int = 0
 
 
 @dataclass(frozen=True)
@@ -161,7 +160,6 @@ class _Batch:
         self.done = np.full(b, -1, dtype=np.int64)  # step at which the phase reached its end
         for q in queries:
             q.plan_initial = q.plan.copy()
-            q.initial_ik_failures = int(np.sum(~q.ik_ok))
             q.max_steps = int(np.ceil(_max_time(q, cfg.settle) / h))
         self.limit = np.array([q.max_steps for q in queries], dtype=np.int64)  # last step
         self.active = np.ones(b, dtype=bool)
@@ -286,6 +284,23 @@ class _Batch:
             for w in work:
                 out[w[0]] = self._replan([items[w[0]]])[0]
             return out
+        # A re-plan that still crosses an obstacle is not used (as the initial plan would
+        # not be): the arm keeps its plan and the event is reported as not applied.
+        solved = []
+        for w, p in zip(work, plans):
+            n, i, k, _, _, spheres = w
+            if p.collision_free:
+                solved.append((w, p))
+                continue
+            if items[n][1][0] == "obstacle":
+                self.queries[i].spheres = spheres  # known from now on, though not avoided
+            out[n] = dict(sample=k, applied=False,
+                          note=f"no collision-free re-plan ({p.note}): the plan is kept")
+        if not solved:
+            return out
+        work, plans = [w for w, _ in solved], [p for _, p in solved]
+        rows = [w[1] for w in work]
+        ks = np.array([w[2] for w in work])
         poses = [task_to_poses(p.x, self.queries[i].rotation_ref)[k + 1:]
                  for p, i, k in zip(plans, rows, ks)]
         seeds = np.stack([np.clip(self.joints_now(i), self.sim.robot.lower,
@@ -321,8 +336,8 @@ class _Batch:
         q.plan, q.joints, q.goal, q.spheres = new.x, joints, goal, spheres
         q.ik_ok = q.ik_ok.copy()
         q.ik_ok[k + 2:] = ok[1:]
-        notes = [n for n in (note, new.note if not new.collision_free else "") if n]
-        if kind == "obstacle" and new.collision_free:
+        notes = [note] if note else []
+        if kind == "obstacle":
             notes.append("avoided")
         return dict(sample=k, ratio=ratio, ik_failures=failures, note="; ".join(notes))
 
@@ -377,8 +392,20 @@ class _Batch:
                                             (idx[free], end[free], True)):
                     if rows.size:
                         self.advance(rows, ends, is_free)
-        for q, d in zip(self.queries, self.done):
+        for i, (q, d) in enumerate(zip(self.queries, self.done)):
             q.done_step = int(d)
+            self.log_unreached(i)
+
+    def log_unreached(self, i: int) -> None:
+        """Log the events of execution ``i`` scheduled at or after its last step (the run
+        stopped ``settle`` after the phase reached its end) as not applied."""
+        q, end = self.queries[i], int(self.step[i])
+        for step, _, kind, _, _ in q.events[self.next_event[i]:]:
+            q.applied.append(AppliedEvent(
+                kind=kind, t=step * self.h, step=step, phase=float(self.sample[i]), sample=-1,
+                ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=False,
+                note=f"execution ended before the event (last step {end})"))
+        self.next_event[i] = len(q.events)
 
     def advance(self, rows: np.ndarray, ends: np.ndarray, free: bool) -> None:
         """Simulate the executions ``rows`` from their steps to ``ends`` (one rollout), keep

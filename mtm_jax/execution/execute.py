@@ -44,7 +44,8 @@ class ExecuteOptions(NamedTuple):
         settle: s simulated after the phase reached the goal sample [0.5].
         ease_time: s of nominal motion over which the reference eases in at the start and out
             at the goal (rest to rest, :func:`~mtm_jax.execution.phase.warp`) [0.1].
-        monitor_period: s between supervisor ticks (phase stopping update) [0.01].
+        monitor_period: s between supervisor ticks (phase stopping update), at least the
+            simulation time step, rounded to whole steps [0.01].
         phase_stop: slow the phase when the TCP falls behind [True].
         stop_free, stop_scale: m, the phase-stopping law ``g(e)`` of :mod:`.phase`
             [1e-3, 1e-3].
@@ -53,6 +54,9 @@ class ExecuteOptions(NamedTuple):
             phase (the plan's point nearest the TCP) [0.05].
         reach_tolerance: m, for ``time_to_goal`` [1e-3].
         goal_tolerance: m, for ``status`` [1e-4].
+        goal_rotation_tolerance: rad, for ``status`` with ``mask`` ``"pose"`` (the full
+            rotation angle) or ``"position+axis"`` (the tool-axis angle) [1e-3]: about what
+            ``goal_tolerance`` is at 0.1 m from the TCP.
         ik_position_tolerance, ik_rotation_tolerance: of every IK solve [1e-6 m, 1e-5 rad].
         reach_restarts: random IK restarts when checking that start and goals are reachable
             [64].
@@ -70,6 +74,7 @@ class ExecuteOptions(NamedTuple):
     retreat_time: float = 0.05
     reach_tolerance: float = 1e-3
     goal_tolerance: float = 1e-4
+    goal_rotation_tolerance: float = 1e-3
     ik_position_tolerance: float = 1e-6
     ik_rotation_tolerance: float = 1e-5
     reach_restarts: int = 64
@@ -156,6 +161,7 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         raise TypeError(f"options: expected ExecuteOptions, got {type(opts).__name__}")
     if not isinstance(sim, SimRobot):
         raise TypeError(f"sim: expected a SimRobot (build_model), got {type(sim).__name__}")
+    _check_options(opts, sim.timestep)
     robot = sim.robot
     if mask not in MASKS:
         raise ValueError(f"mask: expected one of {MASKS}, got {mask!r}")
@@ -179,7 +185,11 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         raise ValueError(f"demo: expected (T, 4, 4) or ({b}, T, 4, 4) with T >= 4, got "
                          f"{np.shape(demo)}")
     t = demos.shape[1]
-    durations = np.broadcast_to(np.asarray(duration, dtype=np.float64), (b,))
+    try:
+        durations = np.broadcast_to(np.asarray(duration, dtype=np.float64), (b,))
+    except (TypeError, ValueError):
+        raise ValueError(f"duration: expected a scalar or ({b},) values in s (one per "
+                         f"execution), got {np.shape(duration)}") from None
     if not np.all(np.isfinite(durations) & (durations > 0)):
         raise ValueError(f"duration: expected finite values > 0 (s), got {duration!r}")
     per_events = [()] * b if events is None else list(events)
@@ -240,8 +250,9 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
                     raise ValueError(f"{label}{where}: sphere {hit} contains the {what} "
                                      f"position {pose[:3, 3].tolist()}")
 
-    # Algorithm 4 lines 1-8, batched. Each query's start, goal and moved goals in task space
-    # (unwrapped along that order), in the frame of its demo.
+    # Algorithm 4 lines 1-8, batched. Each query's start, goal and moved goals in task space,
+    # in the frame of its demo, each rotation vector the one of its rotation nearest the
+    # demo's (start: its first sample; goals: its last), so no whole tool turn is added.
     points = [[starts[i], goals[i]] + [np.asarray(ev.goal, dtype=np.float64)
                                        for ev in per_events[i] if isinstance(ev, GoalMove)]
               for i in range(b)]
@@ -256,6 +267,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         x_demo, rot_ref = [p[0] for p in pairs], [p[1] for p in pairs]
         x_points = np.stack([poses_to_task(points[i], reference=rot_ref[i])[0]
                              for i in range(b)])
+    x_points = np.array(x_points)
+    near = np.stack([np.concatenate([x[:1, 3:], np.repeat(x[-1:, 3:], width - 1, axis=0)])
+                     for x in x_demo])
+    x_points[..., 3:] = _nearest_turn(x_points[..., 3:], near)
     plans = _planning.plan_batch(np.stack(x_demo), x_points[:, 0], x_points[:, 1],
                                  per_obstacles, dims)
     queries, joints_targets = [], []
@@ -299,6 +314,52 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
     return [_log_of(sim, q, r, mask, tool_axis, opts, t) for q, r in zip(queries, rows)]
 
 
+_POSITIVE = ("ease_time", "monitor_period", "stop_scale", "phase_time_constant",
+             "retreat_time", "reach_tolerance", "goal_tolerance", "goal_rotation_tolerance",
+             "ik_position_tolerance", "ik_rotation_tolerance")
+_NON_NEGATIVE = ("settle", "stop_free")
+
+
+def _check_options(opts: ExecuteOptions, timestep: float) -> None:
+    """Each field of ``opts`` as documented; errors name ``options.<field>``."""
+    def real(value) -> bool:
+        return (isinstance(value, (int, float, np.integer, np.floating))
+                and not isinstance(value, (bool, np.bool_)) and bool(np.isfinite(value)))
+
+    for name in _POSITIVE + _NON_NEGATIVE:
+        value = getattr(opts, name)
+        if not (real(value) and (value > 0 if name in _POSITIVE else value >= 0)):
+            bound = "> 0" if name in _POSITIVE else ">= 0"
+            raise ValueError(f"options.{name}: expected a finite number {bound}, got {value!r}")
+    if opts.monitor_period < timestep:
+        raise ValueError(f"options.monitor_period: expected at least the simulation time step "
+                         f"{timestep} s, got {opts.monitor_period!r}")
+    if not isinstance(opts.phase_stop, (bool, np.bool_)):
+        raise TypeError(f"options.phase_stop: expected a bool, got {opts.phase_stop!r}")
+    for name, low in (("reach_restarts", 0), ("seed", 0), ("threads", 1)):
+        value = getattr(opts, name)
+        if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+                and value >= low):
+            raise ValueError(f"options.{name}: expected an integer >= {low}, got {value!r}")
+
+
+def _nearest_turn(r: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Of the rotation vectors of the rotations ``r`` ``(..., 3)`` (rad), the ones nearest
+    ``a`` ``(..., 3)``.
+
+    Those of the rotation by ``theta = |r|`` about ``u`` are ``(theta + 2 pi k) u`` for whole
+    ``k``; the distance to ``a`` is smallest at ``k = round((u . a - theta) / (2 pi))``. For
+    the identity (``theta = 0``) every direction ``u`` is one: ``u`` is ``a``'s own.
+    """
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    norm_a = np.linalg.norm(a, axis=-1, keepdims=True)
+    tiny = theta < 1e-12
+    u = np.where(tiny, a / np.where(norm_a > 0, norm_a, 1.0), r / np.where(tiny, 1.0, theta))
+    theta = np.where(tiny, 0.0, theta)
+    k = np.round((np.sum(u * a, axis=-1, keepdims=True) - theta) / (2.0 * np.pi))
+    return np.where(k == 0, r, (theta + 2.0 * np.pi * k) * u)
+
+
 def _check_spheres(spheres, d: int, label: str) -> None:
     import mtm_jax
 
@@ -332,8 +393,9 @@ def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, mask: str, tool_axis,
     metrics = compute_metrics(log, robot=sim.robot, mask=mask, tool_axis=tool_axis,
                               duration=q.duration, reach_tolerance=opts.reach_tolerance,
                               velocity_limit=sim.velocity_limit, effort_limit=sim.effort_limit,
-                              phase_end=t - 1, initial_ik_failures=q.initial_ik_failures)
-    return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance))
+                              phase_end=t - 1)
+    return log._replace(metrics=metrics, status=status_of(metrics, opts.goal_tolerance, mask,
+                                                          opts.goal_rotation_tolerance))
 
 
 def _quat_to_matrix(quat: np.ndarray) -> np.ndarray:

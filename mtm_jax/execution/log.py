@@ -23,7 +23,9 @@ class ExecutionLog(NamedTuple):
         tcp, tcp_ref: ``(N, 4, 4)`` TCP pose (MuJoCo's site) and the reference's TCP pose
             (forward kinematics of ``q_ref``).
         tcp_vel: ``(N, 3)`` TCP linear velocity (m/s).
-        phase: ``(N,)`` the phase ``s`` (samples of the plan).
+        phase: ``(N,)`` ``sigma``, where the reference is on the plan, in samples (``0 ..
+            T - 1``, sample ``k`` at ``sigma = k``): the phase ``s`` through the rest-to-rest
+            warp (:func:`~mtm_jax.execution.phase.warp`).
         joint_force: ``(N, J)`` total actuator force on each joint (N m).
         limit_force: ``(N, J)`` joint-limit constraint force (non-zero: at a limit).
         demo: ``(T, 6)`` the demo in task space (position m, rotation vector rad).
@@ -37,7 +39,8 @@ class ExecutionLog(NamedTuple):
         metrics: dict of floats, ints and bools (see :func:`compute_metrics`).
         status: int, a :class:`mtm_jax.results.Status` code: ``SUCCESS``, or the first of
             ``IK_NOT_CONVERGED``, ``EVENT_NOT_APPLIED``, ``JOINT_LIMIT``, ``GOAL_NOT_REACHED``
-            that applies.
+            (position or, with an orientation mask, rotation at the end; see
+            :func:`status_of`) that applies.
     """
 
     t: np.ndarray
@@ -98,8 +101,7 @@ def _axis_angle(a: np.ndarray, b: np.ndarray) -> float:
 
 def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration: float,
                     reach_tolerance: float, velocity_limit: np.ndarray,
-                    effort_limit: np.ndarray, phase_end: float,
-                    initial_ik_failures: int) -> dict:
+                    effort_limit: np.ndarray, phase_end: float) -> dict:
     """The numbers of one execution.
 
     Keys (lengths in m, angles in rad, times in s):
@@ -115,8 +117,8 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
             sample (NaN if it never did).
         peak_tcp_speed, peak_tcp_acceleration: over the whole run (acceleration by differences
             of the TCP velocity over one step).
-        ik_failures: failed IK samples, of the initial plan (``initial_ik_failures``) and of
-            every re-plan together.
+        ik_failures: failed IK samples of the joint plan as executed (``~ik_success``: a
+            sample a re-plan replaced before it was reached does not count).
         joint_limit_steps: steps at which a joint-limit constraint acted;
         max_limit_violation: largest excursion of a joint beyond its limits (rad).
         effort_saturation_steps: steps at which some joint's actuator force was at its effort
@@ -169,7 +171,7 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
         "nominal_duration": float(duration),
         "peak_tcp_speed": float(np.max(np.linalg.norm(log.tcp_vel, axis=1))),
         "peak_tcp_acceleration": float(np.max(acc)),
-        "ik_failures": int(initial_ik_failures + sum(e.ik_failures for e in log.events)),
+        "ik_failures": int(np.sum(~np.asarray(log.ik_success, dtype=bool))),
         "joint_limit_steps": int(np.sum(np.any(log.limit_force != 0.0, axis=1))),
         "max_limit_violation": float(np.max(violation)),
         "effort_saturation_steps": int(np.sum(np.any(saturated, axis=1))),
@@ -180,8 +182,14 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
     }
 
 
-def status_of(metrics: dict, goal_tolerance: float) -> int:
-    """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`)."""
+def status_of(metrics: dict, goal_tolerance: float, mask: str,
+              goal_rotation_tolerance: float) -> int:
+    """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`).
+
+    The goal is reached when ``goal_error <= goal_tolerance`` (m) and, for the masks that
+    track an orientation (``"pose"``, ``"position+axis"``), ``goal_rotation_error <=
+    goal_rotation_tolerance`` (rad).
+    """
     if metrics["ik_failures"] > 0:
         return int(Status.IK_NOT_CONVERGED)
     if metrics["events_not_applied"] > 0:
@@ -189,5 +197,7 @@ def status_of(metrics: dict, goal_tolerance: float) -> int:
     if metrics["joint_limit_steps"] > 0 or metrics["max_limit_violation"] > 0:
         return int(Status.JOINT_LIMIT)
     if not metrics["goal_error"] <= goal_tolerance:
+        return int(Status.GOAL_NOT_REACHED)
+    if mask != "position" and not metrics["goal_rotation_error"] <= goal_rotation_tolerance:
         return int(Status.GOAL_NOT_REACHED)
     return int(Status.SUCCESS)

@@ -236,6 +236,18 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
     (dict(duration=-1.0), "duration"),
     (dict(obstacle_dims=(0, 3)), "obstacle_dims"),
     (dict(options=ExecuteOptions(ease_time=3.0)), "ease_time"),
+    (dict(options=ExecuteOptions(phase_time_constant=0.0)), r"options\.phase_time_constant: "
+                                                            "expected a finite number > 0"),
+    (dict(options=ExecuteOptions(stop_scale=-1e-3)), r"options\.stop_scale"),
+    (dict(options=ExecuteOptions(retreat_time=0)), r"options\.retreat_time"),
+    (dict(options=ExecuteOptions(monitor_period=float("inf"))), r"options\.monitor_period"),
+    (dict(options=ExecuteOptions(monitor_period=1e-4)), r"options\.monitor_period: expected "
+                                                        "at least the simulation time step"),
+    (dict(options=ExecuteOptions(settle=-0.1)), r"options\.settle: expected a finite number "
+                                                ">= 0"),
+    (dict(options=ExecuteOptions(threads=0)), r"options\.threads: expected an integer >= 1"),
+    (dict(options=ExecuteOptions(phase_stop="yes")), r"options\.phase_stop"),
+    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar or \(1,\)"),
 ])
 def test_bad_input_is_an_error_before_simulating(katana_sim, letter, ends, change, match):
     args = dict(start=ends[0], goal=ends[1], duration=DURATION)
@@ -252,3 +264,108 @@ def test_obstacle_containing_the_start_is_an_error(katana_sim, letter, ends):
                                           "goal"):
         execute(katana_sim, letter, *ends, DURATION, obstacle_dims=(0, 1), events=[
             ObstacleAppears(1.0, mtm_jax.Spheres(ends[1][None, :2, 3], np.array([0.01])))])
+
+
+def test_an_obstacle_that_cannot_be_avoided_is_not_applied(katana_sim, letter, ends, nominal):
+    """Eight overlapping circles around the goal (the goal outside each): no path reaches the
+    goal without crossing one, so the re-plan cannot be collision-free. The event must count
+    as not applied and the arm keep its plan, never a SUCCESS through the obstacle."""
+    a = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    centres = ends[1][:2, 3] + 0.008 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    radii = np.full(8, 0.006)
+    gaps = np.linalg.norm(centres - np.roll(centres, 1, axis=0), axis=1)
+    assert np.all(gaps < 2 * radii)  # a closed ring ...
+    assert np.all(np.linalg.norm(centres - ends[1][:2, 3], axis=1) > radii)  # ... around it
+    log = execute(katana_sim, letter, *ends, DURATION, obstacle_dims=(0, 1),
+                  events=[ObstacleAppears(2.0, mtm_jax.Spheres(centres, radii))])
+    (ev,) = log.events
+    assert not ev.applied and "no collision-free re-plan" in ev.note
+    assert log.metrics["events_not_applied"] == 1
+    assert log.status == Status.EVENT_NOT_APPLIED
+    np.testing.assert_array_equal(log.plan, nominal.plan)
+
+
+def test_events_after_the_end_are_logged_as_not_applied(katana_sim, letter, ends, moved_goal):
+    """Without settling the run stops when the phase reaches its end, at t = DURATION (step
+    4000, the last row is 3999): a goal move at DURATION comes after it and must be logged
+    as not applied, not dropped."""
+    log = execute(katana_sim, letter, *ends, DURATION, events=[GoalMove(DURATION, moved_goal)],
+                  options=ExecuteOptions(settle=0.0))
+    assert len(log.t) == round(DURATION / H)
+    (ev,) = log.events
+    assert (ev.kind, ev.step, ev.applied) == ("goal_move", round(DURATION / H), False)
+    assert "execution ended before the event" in ev.note
+    assert log.metrics["events_not_applied"] == 1 and log.status == Status.EVENT_NOT_APPLIED
+    assert _goal_error(log, ends[1]) < 1e-3  # still heading to the old goal
+
+
+def test_a_release_after_the_log_has_no_release_speed(katana_sim, letter, ends):
+    from types import SimpleNamespace
+
+    from experiments.execution.compute import compute_chunk
+
+    chunk = [(ends[0], ends[1], [], {"_release": 100.0}),
+             (ends[0], ends[1], [], {"_release": 1.0})]
+    recs = compute_chunk(SimpleNamespace(duration=DURATION), katana_sim, letter, chunk)
+    assert recs[0]["extra"]["release_speed_ratio"] is None
+    assert 0.0 < recs[1]["extra"]["release_speed_ratio"] <= 1.0  # the same run: its own peak
+
+
+def test_a_goal_on_the_demo_adds_no_tool_turn(katana_sim, letter):
+    """A demo turning the tool 1.5 pi about the vertical (the marker axis stays down, so the
+    5-joint arm follows with ``position+axis``): its task-space rotation runs over more than
+    pi, and the start and goal poses equal to its own ends must come out at its own
+    task-space end values (not 2 pi away), so the morph is the demo itself."""
+    a = np.linspace(0.0, 1.5 * np.pi, len(letter))
+    c, s = np.cos(a), np.sin(a)
+    turn = np.zeros((len(a), 3, 3))
+    turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1], turn[:, 2, 2] = c, -s, s, c, 1
+    demo = np.array(letter)
+    demo[:, :3, :3] = turn @ letter[:, :3, :3]
+    log = execute(katana_sim, demo, demo[0], demo[-1], DURATION)
+    assert np.ptp(log.demo[:, 3:], axis=0).max() > np.pi  # the case that wrapped
+    np.testing.assert_allclose(log.plan_initial[[0, -1]], log.demo[[0, -1]], atol=1e-9)
+    np.testing.assert_allclose(log.plan_initial, log.demo, atol=1e-6)
+    assert log.status == Status.SUCCESS
+
+
+def test_ik_failures_replaced_before_they_are_reached_do_not_count(katana_sim, letter, ends,
+                                                                    moved_goal):
+    """Two goal moves at one instant: the first to a tilted goal (the tool axis out of the
+    arm's plane: the IK of its remainder fails), the second, from the same sample, to a goal
+    the arm can follow. None of the first's failed samples is executed, so the run has no IK
+    failure and reaches the second goal."""
+    robot = katana_sim.robot
+    qg = robot.ik(ends[1][None], mask="position+axis").q[0]
+    tilted = robot.fk(qg + [0, 0, 0, -0.3, 0])
+    log = execute(katana_sim, letter, *ends, DURATION,
+                  events=[GoalMove(2.0, tilted), GoalMove(2.0, moved_goal)])
+    first, second = log.events
+    assert first.applied and first.ik_failures > 0  # the case: failures re-planned away
+    assert second.applied and second.sample == first.sample and second.ik_failures == 0
+    assert np.all(log.ik_success) and log.metrics["ik_failures"] == 0
+    assert _goal_error(log, moved_goal) < 1e-4
+    assert log.status == Status.SUCCESS
+
+
+@pytest.mark.parametrize("mask, rotation_error, status", [
+    ("pose", 0.01, Status.GOAL_NOT_REACHED),
+    ("position+axis", 0.01, Status.GOAL_NOT_REACHED),
+    ("pose", 5e-4, Status.SUCCESS),
+    ("position", float("nan"), Status.SUCCESS),  # no orientation tracked
+])
+def test_the_status_checks_the_goal_orientation(mask, rotation_error, status):
+    from mtm_jax.execution.log import status_of
+
+    metrics = dict(ik_failures=0, events_not_applied=0, joint_limit_steps=0,
+                   max_limit_violation=0.0, goal_error=1e-6, goal_rotation_error=rotation_error)
+    assert status_of(metrics, 1e-4, mask, 1e-3) == status
+
+
+def test_execute_applies_the_rotation_tolerance(katana_sim, letter, ends, nominal):
+    rot = nominal.metrics["goal_rotation_error"]
+    assert nominal.status == Status.SUCCESS and 0.0 < rot < 1e-3
+    strict = execute(katana_sim, letter, *ends, DURATION,
+                     options=ExecuteOptions(goal_rotation_tolerance=rot / 2))
+    assert strict.metrics["goal_rotation_error"] == rot
+    assert strict.status == Status.GOAL_NOT_REACHED

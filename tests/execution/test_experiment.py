@@ -28,6 +28,10 @@ def test_shipped_configs_load(name):
     ("name: x\nexperiment: generalization\nduration: -1\n", "duration"),
     ("name: x\nexperiment: generalization\nspeed: 3\n", "speed"),
     ("name: x\nexperiment: dance\n", "experiment"),
+    ("name: x\nexperiment: robustness\nduration: 1.0\nrobustness: {hold_length: [0.2, 0.96]}\n",
+     r"robustness\.hold_length\[1\]: expected a length <= 0.95 \* duration = 0.95 s"),
+    ("name: x\nexperiment: robustness\nrobustness: {push_length: [0.0, 0.3]}\n",
+     r"robustness\.push_length\[0\]: expected a length > 0 s"),
 ])
 def test_bad_configs_name_the_key(tmp_path, text, match):
     path = tmp_path / "c.yaml"
@@ -130,3 +134,14 @@ render: false
     assert summary["drawn"] == 3 + summary["unreachable_draws"]
     run(str(_write(tmp_path / "b.yaml", text.replace("CHUNK", "3"))), str(out), progress="off")
     assert read_csv(first / "results.csv") == rows
+
+
+def test_python_m_is_the_cli(tmp_path):
+    """``python -m experiments.execution`` is ``mtm execute``: a bad config is one error line
+    naming the key (exit 2), no traceback."""
+    path = _write(tmp_path / "c.yaml", "name: x\nexperiment: dance\n")
+    out = subprocess.run([sys.executable, "-m", "experiments.execution", str(path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 2
+    assert "mtm execute: error:" in out.stderr and "experiment: expected one of" in out.stderr
+    assert "Traceback" not in out.stderr
