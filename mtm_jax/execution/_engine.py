@@ -40,7 +40,7 @@ import numpy as np
 from mujoco import rollout
 
 from mtm_jax.execution import _planning, phase as ph, reference as rf
-from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears, Push
+from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears
 from mtm_jax.execution.model import CONTROL_SPEC, SimRobot
 
 FREE_STEPS = 250
