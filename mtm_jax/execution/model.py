@@ -168,7 +168,9 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
         kp, kv: PD gains, scalars or ``(J,)``. ``None`` (default): critically damped gains of
             natural frequency ``bandwidth`` for the largest diagonal entry of the joint-space
             mass matrix (armature included) over 64 configurations drawn within the joint
-            limits (seed 0): ``kp = (2 pi f)^2 M_jj``, ``kv = 2 (2 pi f) M_jj``.
+            limits (seed 0): ``kp = (2 pi f)^2 M_jj``, ``kv = 2 (2 pi f) M_jj``. One of them
+            given, the other damps it critically for that ``M_jj``: ``kv = 2 sqrt(kp M_jj)``
+            (``kp = kv^2 / (4 M_jj)``, for ``kv > 0``).
         timestep: simulation and control step in s (default 1 ms).
         gravcomp: fraction of gravity compensated on every moving body, in [0, 1].
         masses: ``None`` (the documented estimates) or ``(J,)`` link masses in kg, e.g. to study
@@ -278,8 +280,16 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
     if kp is None or kv is None:
         inertia = _largest_mass_diagonal(model, robot)
         omega = 2.0 * np.pi * bandwidth
-    kp = omega ** 2 * inertia if kp is None else _per_joint("kp", kp, n)
-    kv = 2.0 * omega * inertia if kv is None else _per_joint("kv", kv, n, positive=False)
+    if kp is None and kv is None:
+        kp, kv = omega ** 2 * inertia, 2.0 * omega * inertia
+    elif kv is None:  # critically damped for the given kp
+        kp = _per_joint("kp", kp, n)
+        kv = 2.0 * np.sqrt(kp * inertia)
+    elif kp is None:  # the kp that the given kv damps critically
+        kv = _per_joint("kv", kv, n)
+        kp = kv ** 2 / (4.0 * inertia)
+    else:
+        kp, kv = _per_joint("kp", kp, n), _per_joint("kv", kv, n, positive=False)
     model.actuator_gainprm[:n, 0] = kp
     model.actuator_biasprm[:n, :3] = np.stack([np.zeros(n), -kp, -kv], axis=1)
 

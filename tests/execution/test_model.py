@@ -115,6 +115,16 @@ def test_default_gains_are_critically_damped(katana_sim):
     np.testing.assert_array_equal(sim.model.actuator_biasprm[:, 2], -np.arange(1.0, 6.0))
 
 
+def test_one_gain_given_the_other_damps_it_critically(katana_sim):
+    m_diag = katana_sim.kv / (2 * 2 * np.pi * 10.0)  # the default gains' M_jj (test above)
+    stiff = build_model("katana", kp=[300.0, 250.0, 200.0, 50.0, 20.0])
+    np.testing.assert_allclose(stiff.kv, 2 * np.sqrt(stiff.kp * m_diag), rtol=1e-12)
+    damped = build_model("katana", kv=3.0)
+    np.testing.assert_allclose(damped.kp, 9.0 / (4 * m_diag), rtol=1e-12)
+    with pytest.raises(ValueError, match="kv: expected finite values > 0"):
+        build_model("katana", kv=0.0)
+
+
 def test_masses_argument_scales_the_links(katana_sim):
     masses = [1.0, 1.0, 1.0, 1.0, 0.5]
     sim = build_model("katana", masses=masses, kp=100.0, kv=1.0)
