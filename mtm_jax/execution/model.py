@@ -138,8 +138,12 @@ def _per_joint(name: str, value, n: int, positive: bool = True) -> np.ndarray:
 
 def _inertials_for(robot, masses) -> tuple[LinkInertial, ...]:
     if robot.name not in INERTIALS:
+        urdf = ("its URDF has none either" if robot.inertia is None else
+                "its URDF's <inertial> elements are not used for simulation (the shipped "
+                "models' documented estimates are): add an entry to "
+                "mtm_jax.execution._inertials.INERTIALS")
         raise ValueError(f"robot {robot.name!r}: no inertial data is known for it (shipped: "
-                         f"{sorted(INERTIALS)}); its URDF has none either")
+                         f"{sorted(INERTIALS)}); {urdf}")
     table = INERTIALS[robot.name]
     if masses is None:
         return table
