@@ -278,3 +278,11 @@ def test_building_blocks_for_other_configs():
     with pytest.raises(ConfigError, match=r"^f.yaml: mode: expected a string, got 3$"):
         validate(_Example, {**doc, "mode": 3}, "f.yaml")
     assert issubclass(ConfigError, ValueError)
+
+
+def test_run_labels_tell_a_list_of_pairs_from_a_mapping():
+    from mtm_jax.tools.config.sweep import _freeze, _label_value
+
+    assert _label_value(_freeze([[0.0, 1.5], [2.0, 3.0]])) == "[[0, 1.5], [2, 3]]"
+    assert _label_value(_freeze({"kind": "band", "width": 2.0})) == "{kind: band, width: 2}"
+    assert _label_value(_freeze([{"a": 1}])) == "[{a: 1}]"

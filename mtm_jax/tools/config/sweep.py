@@ -428,8 +428,10 @@ class RunSpec:
 
 
 def _label_value(v) -> str:
-    if isinstance(v, tuple) and v and all(isinstance(p, tuple) and len(p) == 2 for p in v):
+    if isinstance(v, _Mapping):
         return "{" + ", ".join(f"{k}: {_label_value(x)}" for k, x in v) + "}"
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_label_value(x) for x in v) + "]"
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
@@ -514,11 +516,16 @@ def _set_path(doc: dict, dotted: str, value, file: str) -> None:
     cur[parts[-1]] = copy.deepcopy(value)
 
 
+class _Mapping(tuple):
+    """A swept mapping, frozen: its sorted ``(key, value)`` pairs (hashable, and told apart
+    from a swept list of pairs)."""
+
+
 def _freeze(value):
     if isinstance(value, list):
         return tuple(_freeze(v) for v in value)
     if isinstance(value, dict):
-        return tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+        return _Mapping(sorted((k, _freeze(v)) for k, v in value.items()))
     return value
 
 
