@@ -529,6 +529,15 @@ def _freeze(value):
     return value
 
 
+def thaw(value):
+    """A swept value as plain JSON data: frozen mappings as dicts, tuples as lists."""
+    if isinstance(value, _Mapping):
+        return {k: thaw(v) for k, v in value}
+    if isinstance(value, tuple):
+        return [thaw(v) for v in value]
+    return value
+
+
 def json_schema() -> dict:
     """The JSON Schema (draft 2020-12) of a sweep configuration file."""
     schema = SweepFile.model_json_schema()

@@ -22,6 +22,7 @@ import numpy as np
 
 from mtm_jax.results import status_counts
 from mtm_jax.tools.config import FigureSpec, NoBounds, OutputSpec
+from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
 from mtm_jax.tools.sweep.bounds import build_bounds
 from mtm_jax.tools.sweep.chunks import METRICS, RunChunks, trajectory_rel, x_rel
@@ -159,7 +160,7 @@ def table_columns(run, qs, per_query) -> dict[str, np.ndarray]:
         if isinstance(value, (bool, int, float, str)):
             cols[key] = np.full(rows, value, dtype=object if isinstance(value, str) else None)
         else:
-            cols[key] = np.full(rows, json.dumps(value), dtype=object)
+            cols[key] = np.full(rows, json.dumps(thaw(value)), dtype=object)
     cols["shape"] = np.asarray(qs.shapes, dtype=object)[grid[0]]
     cols["demo"] = qs.demo_ids[grid[0], grid[1]].astype(np.int64)
     cols["query"] = grid[2].astype(np.int64)

@@ -40,6 +40,7 @@ from typing import Callable, NamedTuple
 
 from mtm_jax.tools import report
 from mtm_jax.tools.config import SweepConfig, load_config
+from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.progress import Interrupted, Progress
 from mtm_jax.tools.store import Store, StoreError, canonical_hash, sha256_file
 from mtm_jax.tools.sweep.bounds import check_feasible
@@ -242,7 +243,7 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
             columns.append(table_columns(run, qs, per_query))
             agg = aggregate(per_query, qs.n_queries, qs.starts.shape[-1])
             runs_summary.append({
-                "name": run.name, "label": run.label, "params": dict(run.params),
+                "name": run.name, "label": run.label, "params": {k: thaw(v) for k, v in run.params},
                 "hash": run.hash(), "shapes": list(qs.shapes), "T": int(qs.demos.shape[2]),
                 "chunks": chunks.plan.n_chunks, "chunk_size": chunks.plan.size,
                 "padded_chunk": chunks.plan.padded, "chunks_reused": reused[run.name],
