@@ -198,7 +198,8 @@ def morph_avoiding(demos, starts, goals, lower=None, upper=None, *, obstacles: S
 def avoid_solved(first: MorphResult, demos, obstacles: Spheres, lower, upper, opts
                  ) -> AvoidResult:
     """Algorithm 2 on the trajectories of a bounded solve (``first``, e.g. of
-    ``morph_batch`` or ``replan_batch``), carrying its certificate: a query whose solve was
+    ``morph_batch`` or ``replan_batch``; internal: the package's own entry points call it),
+    carrying its certificate: a query whose solve was
     not certified ends ``SOLVE_FAILED`` whatever its avoidance does. ``opts`` from
     :func:`~mtm_jax.avoid._rounds.check_options`; the pinned samples are checked against
     the obstacles by the caller, under the caller's argument names."""
@@ -214,4 +215,4 @@ def avoid_solved(first: MorphResult, demos, obstacles: Spheres, lower, upper, op
     return finish(out[0], demos_b, centers, radii, lo, hi, opts, status, kkt, iters, *out[1:])
 
 
-__all__ = ["AvoidResult", "avoid", "avoid_solved", "morph_avoiding"]
+__all__ = ["AvoidResult", "avoid", "morph_avoiding"]
