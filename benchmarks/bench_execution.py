@@ -1,15 +1,19 @@
 """Benchmark: execution in simulation (mtm_jax.execution), side by side with bare MuJoCo.
 
 For one Katana writing LASA's S (T = 200, 4 s at 1 kHz, the ``configs/fig8b_goal_move.yaml``
-query) and a batch of ``--batch`` executions (the randomized robustness workload of
-``configs/execution_robustness.yaml``: a goal move in each, holds in half, pushes in a quarter):
+query) and a batch of ``--batch`` executions (a workload like the randomized robustness run of
+``configs/execution_robustness.yaml``, drawn here: starts and goals within 2 cm, a goal move
+in each, a hold of 0.2-0.6 s in every other execution and a 0.2 s push of 2-10 N in every
+fourth, never one that holds; the config draws who holds or is pushed, and push lengths of
+0.1-0.3 s, at random):
 
 - ``execute`` (one online execution): simulation steps per second including everything it
-  does (plan, IK, reference, controller, events, log and metrics), and the loop alone;
+  does (plan, IK, reference, controller, events, log and metrics);
 - ``execute_batch``: env-steps per second, at 1 and 2 rollout threads;
-- the baselines on the same model, same number of steps: ``mj_step`` in a Python loop with a
-  constant control (one arm), and ``mujoco.rollout`` of the whole batch open loop (what the
-  executor's physics costs) in chunks of 10 steps and of ``FREE_STEPS``, on 1 and 2 threads;
+- the baselines on the same model: ``mj_step`` in a Python loop with a constant control (one
+  arm, as many steps), and ``mujoco.rollout`` of the whole batch open loop (what the
+  executor's physics costs; every execution as long as the longest, so it simulates at least
+  as many steps) in chunks of 10 steps and of ``FREE_STEPS``, on 1 and 2 threads;
 
 and prints the ratios. Times are the best of ``--repeat`` runs after a warm-up (compilation
 excluded); the machine is shared, so compare the ratios, not the absolute numbers.
