@@ -207,10 +207,13 @@ def _spline_face(pinned: Array, v: Array, max_knots: int, trim: bool = True):
     s1 = (n_seg - 1.0) * ((2.0 * n_seg - 1.0) * wk + (n_seg + 1.0) * w_next) / 6.0
     slope = (v_next - vk - s1) / n_seg
     dw = (w_next - wk) / n_seg
-    rr = (t_idx - _gather(pos, seg)).astype(dt)
-    delta_free = (_gather(vk, seg) + rr * _gather(slope, seg)
-                  + _gather(wk, seg) * rr * (rr - 1.0) * 0.5
-                  + _gather(dw, seg) * (rr * rr * rr - rr) / 6.0)
+    # One gather of the gap's five coefficients (K, N, 5) per sample, not five.
+    table = jnp.stack([pos.astype(dt), vk, slope, wk, dw], axis=-1)
+    flat = seg * n_cols + lax.broadcasted_iota(jnp.int32, seg.shape, 1)
+    c = jnp.take(table.reshape(k_max * n_cols, 5), flat, axis=0, mode="clip")  # (T, N, 5)
+    rr = t_idx.astype(dt) - c[..., 0]
+    delta_free = (c[..., 1] + rr * c[..., 2] + c[..., 3] * rr * (rr - 1.0) * 0.5
+                  + c[..., 4] * (rr * rr * rr - rr) / 6.0)
     delta = jnp.where(pinned, v, delta_free)
 
     # The multiplier tolerance's size: that of w at the knots, or of delta where a stencil
