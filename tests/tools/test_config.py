@@ -286,3 +286,10 @@ def test_run_labels_tell_a_list_of_pairs_from_a_mapping():
     assert _label_value(_freeze([[0.0, 1.5], [2.0, 3.0]])) == "[[0, 1.5], [2, 3]]"
     assert _label_value(_freeze({"kind": "band", "width": 2.0})) == "{kind: band, width: 2}"
     assert _label_value(_freeze([{"a": 1}])) == "[{a: 1}]"
+
+
+def test_swept_values_thaw_to_the_yaml_they_came_from():
+    from mtm_jax.tools.config.sweep import _freeze, thaw
+
+    for value in ([[0.0, 1.5], [2.0, 3.0]], {"kind": "band", "width": [1.0, 2.0]}, [{"a": 1}], 0.7):
+        assert thaw(_freeze(value)) == value
