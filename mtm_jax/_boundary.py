@@ -44,6 +44,8 @@ def numpy_boundary(fn: F) -> F:
 
 def as_float64(name: str, value) -> np.ndarray:
     """``value`` as a float64 numpy array; integers and float32 are converted (documented)."""
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        return value
     try:
         arr = np.asarray(value)
     except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name

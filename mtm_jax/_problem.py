@@ -131,6 +131,16 @@ def bound_violation(x, lower, upper, axis: int = -2):
     return xp.maximum(xp.max(xp.maximum(lower - x, x - upper), axis=axis), 0.0)
 
 
+def magnitude_limits(dtype) -> tuple[float, float]:
+    """``(smallest, largest)`` magnitude a problem may have in ``dtype``: the cube roots of the
+    float's smallest normal and largest value (about 3e-103 and 6e102 in float64, 2e-13 and
+    7e12 in float32), so that J's squares and the interior point's products neither overflow
+    nor lose their precision in subnormals. A problem's magnitude is the largest ``|value|`` of
+    its demo, start, goal and finite bounds; 0 (all zeros) is allowed."""
+    info = np.finfo(dtype)
+    return float(info.tiny) ** (1.0 / 3.0), float(info.max) ** (1.0 / 3.0)
+
+
 def to_columns(a: Array) -> Array:
     """``(B, T, D) -> (T, B*D)``: one column per problem."""
     b, t, d = a.shape
@@ -189,5 +199,5 @@ def offset_problem(demos: Array, starts: Array, goals: Array, lower: Array,
 
 
 __all__ = ["D2", "D2_COLUMNS", "BoxQP", "SecondDifference", "base_trajectory", "bound_violation",
-           "from_columns",
+           "from_columns", "magnitude_limits",
            "offset_problem", "to_columns"]

@@ -40,9 +40,10 @@ import numpy as np
 from jax import Array
 
 from mtm_jax import _boundary as v
+from mtm_jax import _native
 from mtm_jax._face import certify, kkt_residual, solve_face
 from mtm_jax._problem import (D2, D2_COLUMNS, base_trajectory, bound_violation,
-                               from_columns, offset_problem, to_columns)
+                               from_columns, magnitude_limits, offset_problem, to_columns)
 from mtm_jax.results import MorphResult, Status
 from mtm_jax.solvers import Solver, resolve_solver
 
@@ -65,12 +66,27 @@ def _columns(demos, starts, goals, lower, upper):
             to_columns(upper))
 
 
-def _infeasible(starts, goals, lower, upper) -> Array:
-    """``(N,)`` bool: some ``lower > upper``, or an endpoint outside its own bounds."""
-    crossed = jnp.any(lower > upper, axis=0)
-    ends = ((starts < lower[0]) | (starts > upper[0]) | (goals < lower[-1])
-            | (goals > upper[-1]))
-    return crossed | ends
+def _input_status(dc, sc, gc, lc, uc) -> Array:
+    """``(N,)`` int32 status of each column's inputs (what the host path checks before a
+    solve, found here because a traced value cannot be checked beforehand): ``NON_FINITE``
+    (a non-finite demo, start or goal, or a NaN bound), ``INFEASIBLE`` (``lower > upper``,
+    ``lower = +inf`` or ``upper = -inf`` somewhere, an endpoint outside its own bounds),
+    ``OUT_OF_RANGE`` (magnitudes beyond :func:`~mtm_jax._problem.magnitude_limits`), else
+    ``SUCCESS`` (the inputs are fine)."""
+    finite = (jnp.all(jnp.isfinite(dc), axis=0) & jnp.isfinite(sc) & jnp.isfinite(gc)
+              & ~jnp.any(jnp.isnan(lc) | jnp.isnan(uc), axis=0))
+    crossed = jnp.any((lc > uc) | (lc == jnp.inf) | (uc == -jnp.inf), axis=0)
+    ends = (sc < lc[0]) | (sc > uc[0]) | (gc < lc[-1]) | (gc > uc[-1])
+    finite_abs = lambda a: jnp.max(jnp.where(jnp.isfinite(a), jnp.abs(a), 0.0), axis=0)
+    magnitude = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(dc), axis=0),
+                                        jnp.maximum(jnp.abs(sc), jnp.abs(gc))),
+                            jnp.maximum(finite_abs(lc), finite_abs(uc)))
+    small, large = magnitude_limits(dc.dtype)
+    out_of_range = (magnitude > large) | ((magnitude > 0) & (magnitude < small))
+    return jnp.where(~finite, Status.NON_FINITE,
+                     jnp.where(crossed | ends, Status.INFEASIBLE,
+                               jnp.where(out_of_range, Status.OUT_OF_RANGE,
+                                         Status.SUCCESS))).astype(jnp.int32)
 
 
 def _assemble(base, delta, lower, upper, at_lower, at_upper):
@@ -94,14 +110,12 @@ def _pins_of(x, lower, upper):
     return at_lower, inner & (x == upper) & ~at_lower
 
 
-def _status(problem, out, solver: Solver, infeasible):
+def _solve_status(problem, out, solver: Solver):
     if solver.certifies:
-        status = jnp.where(out.converged, Status.SUCCESS, Status.MAX_STEPS)
-    else:
-        ok = certify(problem, out.delta, _knots(solver))
-        status = jnp.where(ok, Status.SUCCESS,
-                           jnp.where(out.converged, Status.NOT_CERTIFIED, Status.MAX_STEPS))
-    return jnp.where(infeasible, Status.INFEASIBLE, status).astype(jnp.int32)
+        return jnp.where(out.converged, Status.SUCCESS, Status.MAX_STEPS)
+    ok = certify(problem, out.delta, _knots(solver))
+    return jnp.where(ok, Status.SUCCESS,
+                     jnp.where(out.converged, Status.NOT_CERTIFIED, Status.MAX_STEPS))
 
 
 def _prepare(dc, sc, gc, lc, uc):
@@ -111,22 +125,36 @@ def _prepare(dc, sc, gc, lc, uc):
 
 
 def _finish(dc, sc, gc, lc, uc, problem, base, trivial, out, solver):
-    """Columns of the answer: ``(x, status, iterations, closed_form, kkt, cost)``."""
+    """Columns of the answer, the fields of :class:`MorphResult`: ``(x, cost, status, kkt,
+    iterations, max_violation)``. ``SUCCESS`` also needs a finite ``x`` and J; ``x`` and the
+    scalars are NaN where the inputs are invalid (:func:`_input_status`)."""
     inner = problem.lower != problem.upper  # not the ends, not lower == upper
     at_lower = (out.delta == problem.lower) & inner
     at_upper = (out.delta == problem.upper) & inner & ~at_lower
     x = _assemble(base, out.delta, lc, uc, at_lower, at_upper)
-    status = _status(problem, out, solver, _infeasible(sc, gc, lc, uc))
     kkt = jnp.where(trivial, 0.0, kkt_residual(x - base, problem.lower, problem.upper,
                                                problem.scale))
     # J of the closed form is exactly 0 (the ramp has no second differences).
     cost = jnp.where(trivial, 0.0, jnp.sum(D2_COLUMNS.mv(dc - x) ** 2, axis=0))
-    return x, status, out.iterations, trivial, kkt, cost
+    status = _solve_status(problem, out, solver)
+    finite = jnp.all(jnp.isfinite(x), axis=0) & jnp.isfinite(cost)
+    status = jnp.where((status == Status.SUCCESS) & ~finite, Status.NOT_CERTIFIED, status)
+    inputs = _input_status(dc, sc, gc, lc, uc)
+    invalid = inputs != Status.SUCCESS
+    status = jnp.where(invalid, inputs, status).astype(jnp.int32)
+    nan = lambda a: jnp.where(invalid, jnp.nan, a)
+    violation = bound_violation(x, lc, uc, axis=0)
+    iterations = jnp.where(invalid, 0, out.iterations).astype(jnp.int32)
+    return (jnp.where(invalid[None, :], jnp.nan, x), nan(cost), status, nan(kkt), iterations,
+            nan(violation))
 
 
 def _solve_impl(demos, starts, goals, lower, upper, solver):
-    b, _, d = demos.shape
-    cols = _columns(demos, starts, goals, lower, upper)
+    if solver.native():
+        return tuple(_native.morph(demos, starts, goals, lower, upper, solver))
+    b, t, d = starts.shape[0], demos.shape[-2], starts.shape[1]
+    full = lambda a: jnp.broadcast_to(a, (b, t, d))
+    cols = _columns(full(demos), starts, goals, full(lower), full(upper))
     problem, base, trivial = _prepare(*cols)
     out = solver.solve(problem)
     x, *rest = _finish(*cols, problem, base, trivial, out, solver)
@@ -135,15 +163,17 @@ def _solve_impl(demos, starts, goals, lower, upper, solver):
 
 @partial(jax.custom_jvp, nondiff_argnums=(5,))
 def _solve(demos, starts, goals, lower, upper, solver):
-    """``(x, status, iterations, closed_form, kkt, cost)`` of a bounded batch; x and the cost
-    J are differentiable (the KKT residual, informative, is not: its tangent is 0)."""
+    """The fields of :class:`MorphResult` for a bounded batch (demos and bounds ``(B, T, D)``
+    or ``(1, T, D)``); x and the cost J are differentiable (the KKT residual and the bound
+    violation, informative, are not: their tangents are 0)."""
     return _solve_impl(demos, starts, goals, lower, upper, solver)
 
 
 def _face_map(max_knots, at_lower, at_upper, demos, starts, goals, lower, upper):
     """x as a function of the inputs on a fixed face: linear, the derivative of the morph."""
-    b, _, d = demos.shape
-    dc, sc, gc, lc, uc = _columns(demos, starts, goals, lower, upper)
+    b, t, d = starts.shape[0], demos.shape[-2], starts.shape[1]
+    full = lambda a: jnp.broadcast_to(a, (b, t, d))
+    dc, sc, gc, lc, uc = _columns(full(demos), starts, goals, full(lower), full(upper))
     problem, base = offset_problem(dc, sc, gc, lc, uc)
     face = solve_face(problem.lower, problem.upper, problem.lower == problem.upper, at_lower,
                       at_upper, max_knots, differentiable=True)
@@ -154,12 +184,17 @@ def _face_map(max_knots, at_lower, at_upper, demos, starts, goals, lower, upper)
 def _solve_jvp(solver, primals, tangents):
     out = _solve(*primals, solver)
     x = out[0]
-    at_lower, at_upper = _pins_of(to_columns(x), to_columns(primals[3]), to_columns(primals[4]))
+    b, t, d = x.shape
+    full = lambda a: jnp.broadcast_to(a, (b, t, d))
+    at_lower, at_upper = _pins_of(to_columns(x), to_columns(full(primals[3])),
+                                  to_columns(full(primals[4])))
     dx = jax.jvp(partial(_face_map, _knots(solver), at_lower, at_upper), primals, tangents)[1]
     residual = D2.mv(x - primals[0])
-    dcost = jnp.where(out[3], 0.0, 2.0 * jnp.sum(residual * D2.mv(dx - tangents[0]), axis=-2))
-    ints = tuple(np.zeros(a.shape, jax.dtypes.float0) for a in out[1:4])
-    return out, (dx,) + ints + (jnp.zeros_like(out[4]), dcost)
+    # The closed form (no iterations) has J = 0 in a neighbourhood: its tangent is 0.
+    dcost = jnp.where(out[4] == 0, 0.0,
+                      2.0 * jnp.sum(residual * D2.mv(dx - tangents[0]), axis=-2))
+    ints = tuple(np.zeros(a.shape, jax.dtypes.float0) for a in (out[2], out[4]))
+    return out, (dx, dcost, ints[0], jnp.zeros_like(out[3]), ints[1], jnp.zeros_like(out[5]))
 
 
 def _unbounded(demos, starts, goals):
@@ -172,29 +207,41 @@ def _unbounded(demos, starts, goals):
                        jnp.zeros((b, d), jnp.int32), zeros)
 
 
+def _batched(a, b, t, d):
+    """A demo or bound broadcast to ``(B, T, D)``, or to ``(1, T, D)`` where it has no query
+    axis (the native kernel broadcasts it; the JAX backend expands it)."""
+    lead = b if a.ndim == 3 and a.shape[0] != 1 else 1
+    return jnp.broadcast_to(a, (lead, t, d))
+
+
 def _core(demos, starts, goals, lower, upper, solver, checked=False):
     """The JAX function behind both paths: broadcast shapes in, :class:`MorphResult` out.
-    Unless the values were ``checked`` on the host, problems with a non-finite demo, start
-    or goal, or a NaN bound, come back ``Status.NON_FINITE``."""
+    Problems with invalid inputs come back with their status (:func:`_input_status`), unless
+    they are unbounded and the values were ``checked`` on the host."""
     b, d = starts.shape
     t = demos.shape[-2]
-    demos = jnp.broadcast_to(demos, (b, t, d))
     if lower is None and upper is None:
+        demos = jnp.broadcast_to(demos, (b, t, d))
         res = _unbounded(demos, starts, goals)
-    else:
-        dtype = demos.dtype
-        lower = jnp.broadcast_to(-jnp.inf if lower is None else lower, (b, t, d)).astype(dtype)
-        upper = jnp.broadcast_to(jnp.inf if upper is None else upper, (b, t, d)).astype(dtype)
-        x, status, iterations, _, kkt, cost = _solve(demos, starts, goals, lower, upper,
-                                                     solver)
-        res = MorphResult(x, cost, status, kkt, iterations, bound_violation(x, lower, upper))
-    if checked:
-        return res
-    bad = ~(jnp.all(jnp.isfinite(demos), axis=-2) & jnp.isfinite(starts) & jnp.isfinite(goals))
-    for bound in (lower, upper):
-        if bound is not None:
-            bad = bad | jnp.any(jnp.isnan(bound), axis=-2)
-    return res._replace(status=jnp.where(bad, Status.NON_FINITE, res.status).astype(jnp.int32))
+        if checked:
+            return res
+        bad = ~(jnp.all(jnp.isfinite(demos), axis=-2) & jnp.isfinite(starts)
+                & jnp.isfinite(goals))
+        small, large = magnitude_limits(demos.dtype)
+        magnitude = jnp.maximum(jnp.max(jnp.abs(demos), axis=-2),
+                                jnp.maximum(jnp.abs(starts), jnp.abs(goals)))
+        far = (magnitude > large) | ((magnitude > 0) & (magnitude < small))
+        status = jnp.where(bad, Status.NON_FINITE, jnp.where(far, Status.OUT_OF_RANGE, 0))
+        return res._replace(status=status.astype(jnp.int32))
+    dtype = demos.dtype
+    lower = -jnp.inf if lower is None else lower
+    upper = jnp.inf if upper is None else upper
+    lower = _batched(jnp.asarray(lower, dtype).reshape((1,) * (3 - jnp.ndim(lower))
+                                                       + jnp.shape(lower)), b, t, d)
+    upper = _batched(jnp.asarray(upper, dtype).reshape((1,) * (3 - jnp.ndim(upper))
+                                                       + jnp.shape(upper)), b, t, d)
+    demos = _batched(demos.reshape((1,) * (3 - demos.ndim) + demos.shape), b, t, d)
+    return MorphResult(*_solve(demos, starts, goals, lower, upper, solver))
 
 
 _core_jit = jax.jit(_core, static_argnames=("solver", "checked"))
@@ -222,11 +269,8 @@ def _host_prepare(demos, starts, goals, lower, upper, solver):
 
 @partial(jax.jit, static_argnames=("solver", "b", "d"))
 def _host_finish(cols, problem, base, trivial, out, solver, b, d):
-    x, status, its, _, kkt, cost = _finish(*cols, problem, base, trivial, out, solver)
-    x = from_columns(x, b, d)
-    viol = bound_violation(x, from_columns(cols[3], b, d), from_columns(cols[4], b, d))
-    return MorphResult(x, cost.reshape(b, d), status.reshape(b, d), kkt.reshape(b, d),
-                       its.reshape(b, d), viol)
+    x, *rest = _finish(*cols, problem, base, trivial, out, solver)
+    return MorphResult(from_columns(x, b, d), *(a.reshape(b, d) for a in rest))
 
 
 def _solve_on_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
@@ -243,6 +287,22 @@ def _one_stage(args, solver) -> MorphResult:
     if solver.jittable:
         return v.to_numpy(_core_jit(*args, solver=solver, checked=True))
     return v.to_numpy(_solve_on_host(*args, solver))
+
+
+#: ``_INVALID_CODES[status]``: the status says the inputs were invalid.
+_INVALID_CODES = np.isin(np.arange(max(Status) + 1),
+                         [Status.NON_FINITE, Status.INFEASIBLE, Status.OUT_OF_RANGE])
+
+
+def _host_rows(a, b, t, d, fill=None):
+    """A demo or bound for the kernel's numpy binding: ``(B, T, D)`` or ``(1, T, D)`` where it
+    has no query axis (``None``: ``fill`` everywhere)."""
+    if a is None:
+        return np.full((1, t, d), fill)
+    if a.ndim < 3:
+        a = a.reshape((1,) * (3 - a.ndim) + a.shape)
+    target = (b if a.shape[0] != 1 else 1, t, d)
+    return a if a.shape == target else np.broadcast_to(a, target)
 
 
 def _solve_stages(args, solver) -> MorphResult:
@@ -304,17 +364,21 @@ def _batch_shapes(demos_shape, starts_shape, goals_shape) -> tuple[int, int, int
     return b, t, d
 
 
+def _broadcasts(got: tuple, shape: tuple) -> bool:
+    """Whether an array of shape ``got`` broadcasts to ``shape`` (without growing it)."""
+    if len(got) > len(shape):
+        return False
+    return all(g == 1 or g == s for g, s in zip(reversed(got), reversed(shape)))
+
+
 def _check_bound_shape(name, value, shape):
     if value is None:
         return
     got = np.shape(value)
-    try:
-        if np.broadcast_shapes(got, shape) != shape:
-            raise ValueError
-    except ValueError:
+    if not _broadcasts(got, shape):
         raise ValueError(
             f"{name}: shape {got} does not broadcast to (B, T, D) = {shape}; give a scalar, "
-            "(D,), (T, D) or (B, T, D)") from None
+            "(D,), (T, D) or (B, T, D)")
 
 
 # --------------------------------------------------------------------------- host path
@@ -347,6 +411,39 @@ def _check_values(demos, starts, goals, lower, upper, shape):
                 raise ValueError(
                     f"{name}[{q}, {j}] = {pts[q, j]} is outside its own bound "
                     f"{bname}[{q}, {k}, {j}] = {bnd[q, k, j]} (infeasible)")
+    _check_range(demos, starts, goals, lo, hi, shape)
+
+
+def _check_range(demos, starts, goals, lo, hi, shape):
+    """Values beyond the float64 range the solver's arithmetic is safe in
+    (:func:`~mtm_jax._problem.magnitude_limits`): one too large, or a problem whose values
+    are all (but 0) too small."""
+    small, large = magnitude_limits(np.float64)
+    for name, arr in (("demos", demos), ("starts", starts), ("goals", goals), ("lower", lo),
+                      ("upper", hi)):
+        if arr is None:
+            continue
+        big = np.isfinite(arr) & (np.abs(arr) > large)
+        if big.any():
+            idx = v.first_index(big)
+            raise ValueError(
+                f"{name}[{', '.join(map(str, idx))}] = {arr[idx]:.3g} is beyond {large:.2g}, "
+                "where the solver's float64 arithmetic (J's squares) overflows: rescale the "
+                "units" + (", or use -inf / +inf for no bound" if name in ("lower", "upper")
+                           else ""))
+    finite_abs = lambda a: np.where(np.isfinite(a), np.abs(a), 0.0).max(axis=-2)
+    mag = np.maximum(np.abs(np.broadcast_to(demos, shape)).max(axis=-2),
+                     np.maximum(np.abs(starts), np.abs(goals)))
+    for bound in (lo, hi):
+        if bound is not None:
+            mag = np.maximum(mag, finite_abs(bound))
+    tiny = (mag > 0) & (mag < small)
+    if tiny.any():
+        q, j = v.first_index(tiny)
+        raise ValueError(
+            f"query {q}, dimension {j}: its largest value (demo, start, goal, finite bounds) is "
+            f"{mag[q, j]:.3g}, below {small:.2g}, where float64 loses precision (subnormal "
+            "numbers): rescale the units")
 
 
 def _rows(a, b0, b1, size, batch_ndim, fill=None):
@@ -364,8 +461,8 @@ def _rows(a, b0, b1, size, batch_ndim, fill=None):
     return part
 
 
-@v.numpy_boundary
-def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
+def _host_inputs(demos, starts, goals, lower, upper):
+    """The host path's arrays as float64 numpy and their ``(B, T, D)``, shapes checked."""
     demos = v.as_float64("demos", demos)
     starts = v.as_float64("starts", starts)
     goals = v.as_float64("goals", goals)
@@ -374,6 +471,32 @@ def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
     upper = None if upper is None else v.as_float64("upper", upper)
     _check_bound_shape("lower", lower, shape)
     _check_bound_shape("upper", upper, shape)
+    return demos, starts, goals, lower, upper, shape
+
+
+def _morph_native(demos, starts, goals, lower, upper, solver) -> MorphResult:
+    """The host path with the native kernel: one call on the arrays' memory (no JAX), which
+    checks every value; the checks that name the argument and index run only when it found an
+    invalid input."""
+    demos, starts, goals, lower, upper, shape = _host_inputs(demos, starts, goals, lower, upper)
+    b, t, d = shape
+    res = MorphResult(*_native.solve(_host_rows(demos, b, t, d), starts, goals,
+                                     _host_rows(lower, b, t, d, -np.inf),
+                                     _host_rows(upper, b, t, d, np.inf), solver))
+    invalid = _INVALID_CODES[res.status]
+    if invalid.any():
+        _check_values(demos, starts, goals, lower, upper, shape)
+        q, j = v.first_index(invalid)
+        raise ValueError(f"query {q}, dimension {j}: {Status(int(res.status[q, j])).message}")
+    return res
+
+
+@v.numpy_boundary
+def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
+    """The host path with a JAX backend: values checked, then jitted solves in chunks of at
+    most :data:`CHUNK_SAMPLES` (the solver's later stages only where needed)."""
+    demos, starts, goals, lower, upper, shape = _host_inputs(demos, starts, goals, lower, upper)
+    bounded = lower is not None or upper is not None
     _check_values(demos, starts, goals, lower, upper, shape)
     b, t, d = shape
     size = b if b * t * d <= CHUNK_SAMPLES else max(CHUNK_SAMPLES // (t * d), 1)
@@ -384,7 +507,7 @@ def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
         args = (_rows(demos, b0, b1, size, 3), _rows(starts, b0, b1, size, 2),
                 _rows(goals, b0, b1, size, 2), _rows(lower, b0, b1, size, 3, -np.inf),
                 _rows(upper, b0, b1, size, 3, np.inf))
-        if args[3] is None and args[4] is None:
+        if not bounded:
             res = v.to_numpy(_core_jit(*args, solver=solver, checked=True))
         else:
             res = _solve_stages(args, solver)
@@ -424,6 +547,8 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *,
     """
     solver = resolve_solver(solver)
     if not _is_jax(demos, starts, goals, lower, upper):
+        if solver.native():
+            return _morph_native(demos, starts, goals, lower, upper, solver)
         return _morph_host(demos, starts, goals, lower, upper, solver)
     if not solver.jittable:
         raise TypeError(f"solver: {solver.name!r} runs on the host, not under JAX "
@@ -460,20 +585,14 @@ def morph(demo, start, goal, lower=None, upper=None, *, solver="exact") -> Morph
             raise ValueError(f"{name}: expected ({demo.shape[1]},), got shape {arr.shape}")
     shape = demo.shape
     for name, bound in (("lower", lower), ("upper", upper)):
-        if bound is not None:
-            got = np.shape(bound)
-            try:
-                ok = np.broadcast_shapes(got, shape) == shape
-            except ValueError:
-                ok = False
-            if not ok:
-                raise ValueError(f"{name}: shape {got} does not broadcast to (T, D) = {shape}; "
-                                 "give a scalar, (D,) or (T, D)")
+        if bound is not None and not _broadcasts(np.shape(bound), shape):
+            raise ValueError(f"{name}: shape {np.shape(bound)} does not broadcast to (T, D) = "
+                             f"{shape}; give a scalar, (D,) or (T, D)")
     add_b = lambda a: None if a is None else a[None]  # noqa: E731
     lower = None if lower is None else conv("lower", lower)
     upper = None if upper is None else conv("upper", upper)
     res = morph_batch(demo, start[None], goal[None], add_b(lower), add_b(upper), solver=solver)
-    return type(res)(*(f[0] for f in res))
+    return MorphResult(*(f[0] for f in res))
 
 
 __all__ = ["MorphResult", "morph", "morph_batch"]

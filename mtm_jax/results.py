@@ -33,6 +33,7 @@ class Status(enum.IntEnum):
     JOINT_LIMIT = 9
     GOAL_NOT_REACHED = 10
     NON_FINITE = 11
+    OUT_OF_RANGE = 12
 
     @property
     def message(self) -> str:
@@ -66,6 +67,10 @@ _MESSAGES = {
     Status.NON_FINITE: "invalid input: a demo, start or goal is not finite, or a bound is NaN "
                        "(found in the solve: under a trace the inputs cannot be checked "
                        "beforehand)",
+    Status.OUT_OF_RANGE: "invalid input: the problem's values (demo, start, goal, finite bounds) "
+                         "are beyond the float's safe range (about 1e+-102 in float64, "
+                         "1e+-12 in float32: mtm_jax._problem.magnitude_limits): rescale the "
+                         "units, or use +-inf for no bound",
     Status.EVENT_NOT_APPLIED: "execution: an event could not be applied (see the log's events)",
     Status.JOINT_LIMIT: "execution: a joint reached or passed its limit",
     Status.GOAL_NOT_REACHED: "execution: the TCP did not end within the goal tolerance",
@@ -84,8 +89,9 @@ class MorphResult(NamedTuple):
         status: ``(B, D)`` int32 :class:`Status` codes: ``SUCCESS`` where ``x`` is certified
             optimal (the KKT conditions hold on it, whatever the backend),
             ``MAX_STEPS`` / ``NOT_CERTIFIED`` where it is not, ``INFEASIBLE`` for an
-            infeasible problem and ``NON_FINITE`` for non-finite inputs (both found only
-            on the JAX path: the numpy path raises).
+            infeasible problem, ``NON_FINITE`` for non-finite inputs and ``OUT_OF_RANGE``
+            for values beyond the float's safe range (these three found only on the JAX
+            path: the numpy path raises; ``x`` and the scalars are NaN there).
         kkt_residual: ``(B, D)`` scaled projected-gradient norm of ``x`` (informative, 0 at
             the optimum; the certificate is ``status``).
         iterations: ``(B, D)`` int32 solver iterations (0 where the closed form is optimal).

@@ -18,11 +18,17 @@ from mtm_jax.solvers.scipy_lbfgsb import ScipyLBFGSB
 SOLVERS = {cls.name: cls for cls in (Exact, LBFGSB, ScipyLBFGSB)}
 
 
+_DEFAULTS: dict[str, Solver] = {}
+
+
 def resolve_solver(solver) -> Solver:
-    """A solver instance from a name (``"exact"``, ``"lbfgsb"``, ``"scipy"``) or an instance."""
+    """A solver instance from a name (``"exact"``, ``"lbfgsb"``, ``"scipy"``: the class with
+    its default options, one instance per name) or an instance."""
     if isinstance(solver, str):
+        if solver in _DEFAULTS:
+            return _DEFAULTS[solver]
         try:
-            return SOLVERS[solver]()
+            return _DEFAULTS.setdefault(solver, SOLVERS[solver]())
         except KeyError:
             raise ValueError(
                 f"solver: unknown name {solver!r}; expected one of {sorted(SOLVERS)} "

@@ -61,6 +61,12 @@ class Solver(abc.ABC):
     def solve(self, problem: BoxQP) -> SolveOutput:
         """Solve every column of ``problem`` (all stages in one computation)."""
 
+    def native(self) -> bool:
+        """Whether ``morph_batch`` runs this solver as the native kernel (:mod:`mtm_jax._native`:
+        the offset problem, the solve, the certificate and the answer in one call) instead of
+        :meth:`solve`. Only :class:`~mtm_jax.solvers.exact.Exact` has one."""
+        return False
+
     def stages(self) -> tuple["Solver", ...]:
         """The same solve as a sequence of solvers, each for the problems the previous one
         did not solve. The host path of ``morph_batch`` runs them one by one on the gathered

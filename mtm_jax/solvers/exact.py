@@ -21,6 +21,10 @@ computed without any sequential pass over time. So:
 3. Problems the active set does not certify within ``max_steps`` face solves get a Mehrotra
    predictor-corrector interior point (``O(T)`` banded Cholesky per iteration, 14-25
    iterations at any T) to find their face, and the active set again from that face.
+
+On CPUs the same method runs as a native XLA kernel (:mod:`mtm_jax._native`: each problem
+start to finish in cache, problems spread over the cores); this module is the solver on GPUs
+and TPUs, where the kernel was not built, and the kernel's test oracle (``backend``).
 """
 
 from __future__ import annotations
@@ -32,12 +36,14 @@ import jax
 import jax.numpy as jnp
 from jax import Array, lax
 
+from mtm_jax import _native
 from mtm_jax._banded import penta_back_solve, penta_cholesky, penta_solve
 from mtm_jax._face import _gather, _running_count, check, solve_face
 from mtm_jax._problem import D2_COLUMNS, BoxQP
 from mtm_jax.solvers.base import SolveOutput, Solver, check_fields
 
 _METHODS = ("auto", "active_set", "interior_point")
+_BACKENDS = ("auto", "native", "jax")
 _LEVEL_SHRINK = 8  # a level hands its live columns on in blocks of width / _LEVEL_SHRINK
 _LEVEL_MIN = 64  # a top level narrower than this is the only one
 
@@ -93,8 +99,13 @@ class Exact(Solver):
         max_knots: knots (pinned samples next to a free one: two per interval of contact
             with a bound, one per isolated contact) a face may have. A problem whose search
             needs more ends with ``MAX_STEPS``: raise it (the cost grows little).
-        block_size: problems solved at once on a CPU (see :meth:`solve`); ``None`` picks 256
-            on a CPU and no blocking elsewhere; 0 disables blocking.
+        block_size: the JAX backend's problems solved at once on a CPU (see :meth:`solve`);
+            ``None`` picks 256 on a CPU and no blocking elsewhere; 0 disables blocking.
+        backend: ``"auto"`` (the native kernel on CPUs where it was built, else JAX),
+            ``"native"`` (the kernel; an error where it cannot run) or ``"jax"`` (this
+            module's XLA computation, on any device). Both give the same statuses and the
+            same ``x`` to rounding (tested); the native kernel computes float32 inputs in
+            float64 and rounds the answer.
     """
 
     method: str = "auto"
@@ -104,6 +115,7 @@ class Exact(Solver):
     ipm_tol: float = 1e-16
     max_knots: int = 32
     block_size: int | None = None
+    backend: str = "auto"
 
     name = "exact"
     certifies = True
@@ -120,11 +132,39 @@ class Exact(Solver):
                              f"{self.block_size!r}")
         if not (isinstance(self.ipm_tol, (int, float)) and 0 < self.ipm_tol < 1):
             raise ValueError(f"Exact.ipm_tol: expected a number in (0, 1), got {self.ipm_tol!r}")
+        if self.backend not in _BACKENDS:
+            raise ValueError(f"Exact.backend: expected one of {_BACKENDS}, got {self.backend!r}")
+
+    def native(self) -> bool:
+        """Whether this solve runs the native kernel: ``backend="native"``, or ``"auto"`` on a
+        CPU where the kernel is built (``"auto"`` says once when it is not).
+
+        Raises:
+            RuntimeError: ``backend="native"`` where the kernel cannot run (the reason).
+        """
+        if self.backend == "jax":
+            return False
+        if self.backend == "auto" and "_native" in self.__dict__:
+            return self.__dict__["_native"]
+        cpu = jax.default_backend() == "cpu"
+        if self.backend == "native":
+            reason = _native.unavailable_reason() or (
+                None if cpu else f"the native kernel runs on CPUs; JAX's default backend is "
+                                 f"{jax.default_backend()!r}")
+            if reason is not None:
+                raise RuntimeError(f"Exact(backend='native'): {reason}")
+            return True
+        if cpu:
+            _native.warn_once_if_unavailable()
+        # Cached per instance (the default backend and the build do not change in a process).
+        self.__dict__["_native"] = cpu and _native.available()
+        return self.__dict__["_native"]
 
     def stages(self) -> tuple["Exact", ...]:
         """``"auto"``: the active set from the closed form, then (for the problems it did not
-        certify) the interior point and the active set from its face."""
-        if self.method != "auto":
+        certify) the interior point and the active set from its face (the native kernel runs
+        both in one call)."""
+        if self.method != "auto" or self.native():
             return (self,)
         return (replace(self, method="active_set"), replace(self, method="interior_point"))
 

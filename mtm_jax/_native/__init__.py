@@ -1,0 +1,154 @@
+"""The exact solver as a native kernel for CPUs.
+
+``kernel.cc`` / ``morph.h`` (C++17, built by ``pip install`` against the XLA FFI headers that
+jaxlib ships) solve every problem of a batch start to finish: the offset problem, the closed
+form, the active set on spline faces, the interior-point fallback, the KKT certificate with the
+pure-JAX solver's tolerances, and the answer's ``x``, J, KKT residual and bound violation. Two
+ways in, one kernel:
+
+- :func:`morph`, JAX in and out: :func:`jax.ffi.ffi_call`, so it runs under the caller's ``jit``
+  and ``vmap`` (``expand_dims`` batching: the kernel broadcasts inputs whose batch dimensions
+  are 1), compiles in milliseconds, and spreads the problems over XLA's CPU thread pool;
+- :func:`solve`, numpy in and out (the host path of ``morph_batch``): the kernel on the arrays'
+  memory, without the GIL, on threads of its own; no XLA program, so a new shape compiles
+  nothing.
+
+The pure-JAX solver (:mod:`mtm_jax.solvers.exact`) stays: for GPUs and TPUs, where the
+extension was not built, and as the kernel's test oracle. ``mtm_jax.Exact(backend=...)``
+chooses; :func:`available` / :func:`unavailable_reason` say whether the kernel can be used.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mtm_jax._problem import magnitude_limits
+
+#: The interface version this module expects of the compiled kernel (kernel.cc's
+#: ``kKernelVersion``): a build of an older source is not used.
+KERNEL_VERSION = 1
+
+_METHODS = {"auto": 0, "active_set": 1, "interior_point": 2}
+_TARGETS = {np.dtype(np.float64): "mtm_morph_f64", np.dtype(np.float32): "mtm_morph_f32"}
+
+_state: dict = {}
+
+
+def _load() -> str | None:
+    """Import and register the kernel once; the reason it cannot be used, or None."""
+    if "reason" in _state:
+        return _state["reason"]
+    reason = None
+    try:
+        from mtm_jax._native import _kernel
+    except ImportError as exc:
+        reason = (f"the native kernel was not built ({exc}); reinstall with a C++17 compiler "
+                  "(`pip install -e .`) to build it")
+    else:
+        if getattr(_kernel, "KERNEL_VERSION", None) != KERNEL_VERSION:
+            reason = (f"the built native kernel is version {getattr(_kernel, 'KERNEL_VERSION', '?')}"
+                      f", this source expects {KERNEL_VERSION}: rebuild it (`pip install -e .`)")
+        else:
+            for name, capsule in _kernel.handlers().items():
+                jax.ffi.register_ffi_target(name, capsule, platform="cpu")
+    _state["reason"] = reason
+    return reason
+
+
+def available() -> bool:
+    """Whether the native kernel is built and registered (it runs on CPUs only)."""
+    return _load() is None
+
+
+def unavailable_reason() -> str | None:
+    """Why the native kernel cannot be used (None if it can)."""
+    return _load()
+
+
+def warn_once_if_unavailable() -> None:
+    """Say once per process, clearly, that the pure-JAX path is used instead."""
+    reason = _load()
+    if reason is not None and not _state.get("warned"):
+        _state["warned"] = True
+        warnings.warn(f"mtm_jax: {reason}; using the pure-JAX exact solver (slower on CPUs, "
+                      "same answers)", RuntimeWarning, stacklevel=3)
+
+
+def morph(demos, starts, goals, lower, upper, solver):
+    """The kernel on one batch: ``(x, cost, status, kkt_residual, iterations, max_violation)``.
+
+    Args:
+        demos, lower, upper: ``(B, T, D)`` or ``(1, T, D)`` (broadcast), one float dtype
+            (float32 or float64: the kernel computes in float64 and rounds the answer).
+        starts, goals: ``(B, D)`` or ``(1, D)``.
+        solver: the :class:`mtm_jax.Exact` whose options the kernel uses.
+
+    Returns:
+        ``x`` ``(B, T, D)``; ``cost``, ``status`` (int32), ``kkt_residual``, ``iterations``
+        (int32), ``max_violation`` ``(B, D)``; the fields of :class:`mtm_jax.MorphResult`.
+    """
+    reason = _load()
+    if reason is not None:
+        raise RuntimeError(f"mtm_jax: {reason}")
+    dtype = np.dtype(demos.dtype)
+    b = max(starts.shape[0], goals.shape[0], demos.shape[0], lower.shape[0], upper.shape[0])
+    t, d = demos.shape[-2:]
+    method, max_steps, careful, ipm_its, knots, ipm_tol, small, large = _options(solver, dtype)
+    out = (jax.ShapeDtypeStruct((b, t, d), dtype), jax.ShapeDtypeStruct((b, d), dtype),
+           jax.ShapeDtypeStruct((b, d), jnp.int32), jax.ShapeDtypeStruct((b, d), dtype),
+           jax.ShapeDtypeStruct((b, d), jnp.int32), jax.ShapeDtypeStruct((b, d), dtype))
+    call = jax.ffi.ffi_call(_TARGETS[dtype], out, vmap_method="expand_dims")
+    return call(demos, starts, goals, lower, upper, method=np.int64(method),
+                max_steps=np.int64(max_steps), careful_after=np.int64(careful),
+                max_ipm_iterations=np.int64(ipm_its), max_knots=np.int64(knots),
+                ipm_tol=np.float64(ipm_tol), min_magnitude=np.float64(small),
+                max_magnitude=np.float64(large))
+
+
+def _threads() -> int:
+    if "threads" not in _state:
+        try:
+            _state["threads"] = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            _state["threads"] = os.cpu_count() or 1
+    return _state["threads"]
+
+
+def _options(solver, dtype) -> tuple:
+    small, large = magnitude_limits(dtype)
+    return (_METHODS[solver.method], solver.max_steps, solver.careful_after,
+            solver.max_ipm_iterations, solver.max_knots, float(solver.ipm_tol), small, large)
+
+
+def solve(demos, starts, goals, lower, upper, solver) -> tuple:
+    """The kernel on numpy float64 arrays: ``(x, cost, status, kkt_residual, iterations,
+    max_violation)`` as :func:`morph`, computed without XLA.
+
+    Args:
+        demos, lower, upper: ``(B, T, D)`` or ``(1, T, D)`` float64 (broadcast where 1).
+        starts, goals: ``(B, D)`` float64.
+        solver: the :class:`mtm_jax.Exact` whose options the kernel uses.
+    """
+    reason = _load()
+    if reason is not None:
+        raise RuntimeError(f"mtm_jax: {reason}")
+    from mtm_jax._native import _kernel
+
+    b, d = starts.shape
+    t = demos.shape[-2]
+    x = np.empty((b, t, d))
+    cost, kkt, violation = np.empty((b, d)), np.empty((b, d)), np.empty((b, d))
+    status, iterations = np.empty((b, d), np.int32), np.empty((b, d), np.int32)
+    c = np.ascontiguousarray
+    _kernel.solve(c(demos), c(starts), c(goals), c(lower), c(upper), x, cost, status, kkt,
+                  iterations, violation, *_options(solver, np.float64), _threads())
+    return x, cost, status, kkt, iterations, violation
+
+
+__all__ = ["KERNEL_VERSION", "available", "morph", "solve", "unavailable_reason",
+           "warn_once_if_unavailable"]
