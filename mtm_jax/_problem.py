@@ -72,12 +72,13 @@ class SecondDifference:
         return self.rmv(self.mv(x))
 
     @staticmethod
-    def bands(fixed: Array) -> tuple[Array, Array, Array]:
+    def bands(fixed: Array, dtype=None) -> tuple[Array, Array, Array]:
         """Bands of ``D2^T D2`` (time-major, axis 0) with identity rows and columns where
-        ``fixed``: ``(m0, m1, m2)``, each ``(T, N)``, the diagonal, first and second
-        super-diagonals (``m1[i] = M[i, i+1]``, ``m2[i] = M[i, i+2]``)."""
+        ``fixed``: ``(m0, m1, m2)``, each ``(T, N)`` in ``dtype`` (default: JAX's default
+        float), the diagonal, first and second super-diagonals (``m1[i] = M[i, i+1]``,
+        ``m2[i] = M[i, i+2]``)."""
         t = fixed.shape[0]
-        dtype = jnp.result_type(float)
+        dtype = jnp.result_type(float) if dtype is None else dtype
         idx = jnp.arange(t)[:, None]
         row = ((idx >= 1) & (idx <= t - 2)).astype(dtype)  # a second difference centred at t
         prev = jnp.concatenate([jnp.zeros_like(row[:1]), row[:-1]])

@@ -37,7 +37,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
+from jax import Array, lax
 
 from mtm_jax import _boundary as v
 from mtm_jax import _native
@@ -66,6 +66,16 @@ def _columns(demos, starts, goals, lower, upper):
             to_columns(upper))
 
 
+def _any_subnormal(a: Array) -> Array:
+    """``(N,)`` bool: a column of ``a`` ``(T, N)`` holds a subnormal number (from its bits)."""
+    info = jnp.finfo(a.dtype)
+    uint = {32: jnp.uint32, 64: jnp.uint64}[info.bits]
+    bits = lax.bitcast_convert_type(a, uint)
+    exponent = bits & uint(((1 << info.nexp) - 1) << info.nmant)
+    mantissa = bits & uint((1 << info.nmant) - 1)
+    return jnp.any((exponent == 0) & (mantissa != 0), axis=0)
+
+
 def _input_status(dc, sc, gc, lc, uc) -> Array:
     """``(N,)`` int32 status of each column's inputs (what the host path checks before a
     solve, found here because a traced value cannot be checked beforehand): ``NON_FINITE``
@@ -82,7 +92,11 @@ def _input_status(dc, sc, gc, lc, uc) -> Array:
                                         jnp.maximum(jnp.abs(sc), jnp.abs(gc))),
                             jnp.maximum(finite_abs(lc), finite_abs(uc)))
     small, large = magnitude_limits(dc.dtype)
-    out_of_range = (magnitude > large) | ((magnitude > 0) & (magnitude < small))
+    # XLA's CPU arithmetic flushes subnormals to 0: a problem whose values are all subnormal
+    # has magnitude 0 here, so they are found by their bits.
+    tiny = _any_subnormal(dc) | _any_subnormal(sc[None]) | _any_subnormal(gc[None])
+    out_of_range = ((magnitude > large) | ((magnitude > 0) & (magnitude < small))
+                    | ((magnitude == 0) & tiny))
     return jnp.where(~finite, Status.NON_FINITE,
                      jnp.where(crossed | ends, Status.INFEASIBLE,
                                jnp.where(out_of_range, Status.OUT_OF_RANGE,
@@ -139,6 +153,10 @@ def _finish(dc, sc, gc, lc, uc, problem, base, trivial, out, solver):
     status = _solve_status(problem, out, solver)
     finite = jnp.all(jnp.isfinite(x), axis=0) & jnp.isfinite(cost)
     status = jnp.where((status == Status.SUCCESS) & ~finite, Status.NOT_CERTIFIED, status)
+    if jnp.finfo(x.dtype).eps > 1e-10:
+        # float32: the data's rounding makes small multipliers' signs uncertain (issue #18):
+        # only the closed form (no pins, J = 0) is certified.
+        status = jnp.where((status == Status.SUCCESS) & ~trivial, Status.LOW_PRECISION, status)
     inputs = _input_status(dc, sc, gc, lc, uc)
     invalid = inputs != Status.SUCCESS
     status = jnp.where(invalid, inputs, status).astype(jnp.int32)
@@ -230,7 +248,10 @@ def _core(demos, starts, goals, lower, upper, solver, checked=False):
         small, large = magnitude_limits(demos.dtype)
         magnitude = jnp.maximum(jnp.max(jnp.abs(demos), axis=-2),
                                 jnp.maximum(jnp.abs(starts), jnp.abs(goals)))
-        far = (magnitude > large) | ((magnitude > 0) & (magnitude < small))
+        tiny = (_any_subnormal(to_columns(demos)) | _any_subnormal(starts.reshape(1, -1))
+                | _any_subnormal(goals.reshape(1, -1))).reshape(b, d)
+        far = ((magnitude > large) | ((magnitude > 0) & (magnitude < small))
+               | ((magnitude == 0) & tiny))
         status = jnp.where(bad, Status.NON_FINITE, jnp.where(far, Status.OUT_OF_RANGE, 0))
         return res._replace(status=status.astype(jnp.int32))
     dtype = demos.dtype
@@ -554,6 +575,9 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *,
         raise TypeError(f"solver: {solver.name!r} runs on the host, not under JAX "
                         "transformations; pass numpy arrays or use a jittable solver")
     dtype = jnp.result_type(demos, starts, goals, float)
+    if jnp.finfo(dtype).bits < 32:
+        raise TypeError(f"demos, starts, goals: {jnp.dtype(dtype).name} inputs; morph_batch "
+                        "computes in float32 or float64: cast them, e.g. x.astype(jnp.float32)")
     demos, starts, goals = (jnp.asarray(a, dtype) for a in (demos, starts, goals))
     shape = _batch_shapes(demos.shape, starts.shape, goals.shape)
     _check_bound_shape("lower", lower, shape)

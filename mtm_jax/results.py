@@ -34,6 +34,7 @@ class Status(enum.IntEnum):
     GOAL_NOT_REACHED = 10
     NON_FINITE = 11
     OUT_OF_RANGE = 12
+    LOW_PRECISION = 13
 
     @property
     def message(self) -> str:
@@ -71,6 +72,11 @@ _MESSAGES = {
                          "are beyond the float's safe range (about 1e+-102 in float64, "
                          "1e+-12 in float32: mtm_jax._problem.magnitude_limits): rescale the "
                          "units, or use +-inf for no bound",
+    Status.LOW_PRECISION: "not certified: solved in float32 by the JAX backend, where the "
+                          "rounding of the data (~1e-7 of its magnitude) can flip the sign of "
+                          "small multipliers and move x by up to ~1e-3 of its range at T >= "
+                          "1000; enable float64 (jax_enable_x64), or use the native kernel on "
+                          "a CPU (it computes float32 inputs in float64)",
     Status.EVENT_NOT_APPLIED: "execution: an event could not be applied (see the log's events)",
     Status.JOINT_LIMIT: "execution: a joint reached or passed its limit",
     Status.GOAL_NOT_REACHED: "execution: the TCP did not end within the goal tolerance",
@@ -91,7 +97,8 @@ class MorphResult(NamedTuple):
             ``MAX_STEPS`` / ``NOT_CERTIFIED`` where it is not, ``INFEASIBLE`` for an
             infeasible problem, ``NON_FINITE`` for non-finite inputs and ``OUT_OF_RANGE``
             for values beyond the float's safe range (these three found only on the JAX
-            path: the numpy path raises; ``x`` and the scalars are NaN there).
+            path: the numpy path raises; ``x`` and the scalars are NaN there);
+            ``LOW_PRECISION`` for an active problem solved in float32 by the JAX backend.
         kkt_residual: ``(B, D)`` scaled projected-gradient norm of ``x`` (informative, 0 at
             the optimum; the certificate is ``status``).
         iterations: ``(B, D)`` int32 solver iterations (0 where the closed form is optimal).

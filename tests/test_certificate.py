@@ -3,6 +3,7 @@ checked against the exact rational reference of the tests."""
 
 import numpy as np
 import pytest
+from _backends import BACKENDS, exact_solver
 from _reference import bvls, exact_certificate
 
 import mtm_jax
@@ -23,19 +24,22 @@ def hostile(name, t):
     return demo, demo[0], demo[-1], lower, np.full(t, np.inf), lift
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("t", [1000, 4000])
 @pytest.mark.parametrize("name", ["a", "b", "c"])
-def test_hostile_cases_certified_and_optimal_with_defaults(name, t):
+def test_hostile_cases_certified_and_optimal_with_defaults(name, t, backend):
     demo, start, goal, lower, upper, lift = hostile(name, t)
-    res = mtm_jax.morph(demo[:, None], [start], [goal], lower[:, None], upper[:, None])
+    res = mtm_jax.morph(demo[:, None], [start], [goal], lower[:, None], upper[:, None],
+                        solver=exact_solver(backend))
     assert bool(res.converged[0]), mtm_jax.Status(int(res.status[0])).message
     dist, kkt = exact_certificate(demo, start, goal, lower, upper, res.x[:, 0])
     assert kkt
     assert dist <= 1e-9 * lift  # relative to the size of the deformation itself
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("scale", [1e-9, 1e-3, 1.0, 1e3, 1e9])
-def test_certificate_is_scale_free(scale):
+def test_certificate_is_scale_free(scale, backend):
     """The same problems scaled by 1e-9 .. 1e9: certified, and exactly the scaled optimum
     (the optimum of a scaled problem is the scaled optimum)."""
     t = 100
@@ -45,7 +49,8 @@ def test_certificate_is_scale_free(scale):
     lower = np.stack([np.where((s > 0.4) & (s < 0.6), 1.0, -np.inf),
                       np.where(s < 0.5, -2.0, -0.7)], axis=1)
     upper = np.stack([np.full(t, np.inf), -lower[:, 1]], axis=1)
-    res = mtm_jax.morph(scale * demo, scale * start, scale * goal, scale * lower, scale * upper)
+    res = mtm_jax.morph(scale * demo, scale * start, scale * goal, scale * lower, scale * upper,
+                        solver=exact_solver(backend))
     assert bool(np.all(res.converged))
     for j in range(2):
         dist, kkt = exact_certificate(scale * demo[:, j], scale * start[j], scale * goal[j],
@@ -73,9 +78,10 @@ def lasa_bounded(t, b, seed):
             np.where(seg, hi_q[:, None], np.inf))
 
 
-def test_exact_answers_on_lasa_pass_the_exact_reference():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_exact_answers_on_lasa_pass_the_exact_reference(backend):
     demos, starts, goals, lower, upper = lasa_bounded(200, 6, seed=3)
-    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
+    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
     assert bool(np.all(res.converged))
     for b in range(6):
         for d in range(2):

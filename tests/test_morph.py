@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from _backends import BACKENDS, exact_solver
 from _reference import bvls, kkt_certificate, random_problem, second_difference_matrix
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -17,10 +18,11 @@ def fig2(t):
     return demo, np.array([0.8]), np.array([-0.3]), lower, -lower
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("t", [100, 200])
-def test_fig2_matches_bvls(t):
+def test_fig2_matches_bvls(t, backend):
     demo, start, goal, lower, upper = fig2(t)
-    res = mtm_jax.morph(demo, start, goal, lower, upper)
+    res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     ref = bvls(demo[:, 0], start[0], goal[0], lower[:, 0], upper[:, 0])
     rng = np.ptp(demo)
     assert bool(res.converged[0])
@@ -29,10 +31,11 @@ def test_fig2_matches_bvls(t):
     assert np.min(np.asarray(res.x[t // 2 :, 0])) == pytest.approx(-0.7, abs=0)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("t", [1000])
-def test_fig2_certified_at_t1000(t):
+def test_fig2_certified_at_t1000(t, backend):
     demo, start, goal, lower, upper = fig2(t)
-    res = mtm_jax.morph(demo, start, goal, lower, upper)
+    res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
     face_err, min_mult, viol = kkt_certificate(demo[:, 0], x, lower[:, 0], upper[:, 0])
     assert bool(res.converged[0])
@@ -42,10 +45,11 @@ def test_fig2_certified_at_t1000(t):
     assert x[0] == 0.8 and x[-1] == -0.3
 
 
-def test_random_bounded_t200_matches_bvls():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_random_bounded_t200_matches_bvls(backend):
     rng = np.random.default_rng(1)
     demos, starts, goals, lower, upper = random_problem(rng, 6, 200, 2)
-    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
+    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
     assert bool(np.all(res.converged))
     assert np.any(np.asarray(res.iterations) > 0)
     for b in range(6):
@@ -55,10 +59,11 @@ def test_random_bounded_t200_matches_bvls():
             assert err <= 1e-8 * np.ptp(demos[b, :, d]), (b, d, err)
 
 
-def test_random_bounded_t1000_certified():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_random_bounded_t1000_certified(backend):
     rng = np.random.default_rng(2)
     demos, starts, goals, lower, upper = random_problem(rng, 4, 1000, 2)
-    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
+    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
     assert bool(np.all(res.converged))
     for b in range(4):
         for d in range(2):
@@ -119,11 +124,12 @@ def test_shared_demo_and_broadcast_bounds():
         assert np.max(np.abs(np.asarray(res.x[b, :, 0]) - ref)) <= 1e-8 * np.ptp(demo)
 
 
-def test_fixed_interior_sample():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fixed_interior_sample(backend):
     demo, start, goal, lower, upper = fig2(80)
     lower, upper = lower.copy(), upper.copy()
     lower[30] = upper[30] = 0.25  # a via point
-    res = mtm_jax.morph(demo, start, goal, lower, upper)
+    res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
     assert float(x[30]) == 0.25 and bool(res.converged[0])
     face_err, min_mult, viol = kkt_certificate(demo[:, 0], x, lower[:, 0], upper[:, 0])
@@ -141,10 +147,11 @@ def test_dissimilarity_matches_formula():
     assert res.cost.shape == (3, 2) and demos.shape == (3, 50, 2)
 
 
-def test_not_converged_is_reported():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_not_converged_is_reported(backend):
     rng = np.random.default_rng(7)
     demos, starts, goals, lower, upper = random_problem(rng, 8, 300, 2)
-    starved = mtm_jax.Exact(max_steps=1, max_ipm_iterations=2)
+    starved = exact_solver(backend, max_steps=1, max_ipm_iterations=2)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=starved)
     good = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
     assert bool(np.all(good.converged))
@@ -154,13 +161,14 @@ def test_not_converged_is_reported():
     assert not np.any(wrong & np.asarray(res.converged))
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @settings(max_examples=25, deadline=None)
 @given(
-    t=st.sampled_from([3, 4, 9, 40]),  # few shapes: each new T compiles once
+    t=st.sampled_from([3, 4, 9, 40]),  # few shapes: each new T compiles once (JAX backend)
     seed=st.integers(min_value=0, max_value=2**31 - 1),
     width=st.floats(min_value=0.0, max_value=1.0),
 )
-def test_property_kkt_endpoints_feasible(t, seed, width):
+def test_property_kkt_endpoints_feasible(backend, t, seed, width):
     rng = np.random.default_rng(seed)
     demo = np.cumsum(rng.normal(size=(t, 1)), axis=0)
     start, goal = rng.normal(size=1), rng.normal(size=1)
@@ -169,7 +177,7 @@ def test_property_kkt_endpoints_feasible(t, seed, width):
     upper = np.maximum(mid + width, np.maximum(start, goal) + 1e-3)
     lower[0] = min(lower[0, 0], start[0]); upper[0] = max(upper[0, 0], start[0])
     lower[-1] = min(lower[-1, 0], goal[0]); upper[-1] = max(upper[-1, 0], goal[0])
-    res = mtm_jax.morph(demo, start, goal, lower, upper)
+    res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
     assert x[0] == start[0] and x[-1] == goal[0]
     assert bool(res.converged[0])
@@ -180,22 +188,24 @@ def test_property_kkt_endpoints_feasible(t, seed, width):
 
 
 def test_blocked_solve_equals_one_wide_batch():
+    """The JAX backend's blocks (block_size) do not change its answers."""
     rng = np.random.default_rng(8)
     demos, starts, goals, lower, upper = random_problem(rng, 21, 60, 2)
     blocked = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
-                                  solver=mtm_jax.Exact(block_size=16))  # 42 lanes: 3 blocks, padded
+                                  solver=mtm_jax.Exact(block_size=16, backend="jax"))  # 3 blocks
     wide = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
-                               solver=mtm_jax.Exact(block_size=0))
+                               solver=mtm_jax.Exact(block_size=0, backend="jax"))
     np.testing.assert_array_equal(np.asarray(blocked.x), np.asarray(wide.x))
     np.testing.assert_array_equal(np.asarray(blocked.iterations), np.asarray(wide.iterations))
     assert bool(np.all(blocked.converged))
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("method", ["active_set", "interior_point"])
-def test_each_exact_method_alone_is_exact(method):
+def test_each_exact_method_alone_is_exact(method, backend):
     rng = np.random.default_rng(9)
     demos, starts, goals, lower, upper = random_problem(rng, 4, 200, 2)
-    solver = mtm_jax.Exact(method=method, max_steps=50)
+    solver = exact_solver(backend, method=method, max_steps=50)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=solver)
     assert bool(np.all(res.converged))
     for b in range(4):

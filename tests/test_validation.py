@@ -99,3 +99,34 @@ def test_jax_inputs_give_jax_arrays_in_their_dtype():
                               lower=-1.0, upper=2.0)
     assert all(isinstance(f, jax.Array) for f in res)
     assert res.x.dtype == jnp.float64  # the tests run with x64 on (conftest)
+
+
+def test_values_beyond_the_float64_range_are_refused_by_name():
+    """Issue #18 items 2 and 9 on the numpy path: a finite bound whose arithmetic overflows and
+    a problem whose values are all subnormal are errors naming them, never a SUCCESS with a
+    non-finite or zero answer."""
+    demo, starts, goals = good()
+    lower = np.full((T, D), -np.inf)
+    lower[5, 0] = 1e308
+    with pytest.raises(ValueError, match=r"lower\[0, 5, 0\] = 1e\+308 is beyond 5.6e\+102.*"
+                                         r"-inf / \+inf for no bound"):
+        mtm_jax.morph_batch(demo, starts, goals, lower, np.inf)
+    s = np.linspace(0.0, 1.0, T)
+    tiny = 1e-310 * np.stack([np.sin(2 * np.pi * s)] * D, axis=1)
+    with pytest.raises(ValueError, match=r"query 0, dimension 0: its largest value .* is "
+                                         r"9.97e-311, below 2.8e-103"):
+        mtm_jax.morph(tiny, np.zeros(D), np.zeros(D))
+    with pytest.raises(ValueError, match=r"demos\[3, 1\] = -2e\+200 is beyond"):
+        big = demo.copy()
+        big[3, 1] = -2e200
+        mtm_jax.morph_batch(big, starts, goals)
+
+
+def test_half_precision_jax_inputs_are_a_clear_error():
+    import jax.numpy as jnp
+
+    for dtype in (jnp.float16, jnp.bfloat16):
+        demo = jnp.zeros((T, D), dtype)
+        with pytest.raises(TypeError, match=r"float16|bfloat16.*computes in float32 or float64"):
+            mtm_jax.morph_batch(demo, jnp.zeros((1, D), dtype), jnp.ones((1, D), dtype), -1.0,
+                                2.0)

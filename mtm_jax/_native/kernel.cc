@@ -24,6 +24,10 @@
 #include <thread>
 #include <vector>
 
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
+
 #include "morph.h"
 #include "xla/ffi/api/ffi.h"
 
@@ -86,6 +90,20 @@ Answer Solve(Workspace& ws, int64_t n, double start, double goal, const Options&
   return SolveOne(ws, n, start, goal, opt);
 }
 
+// IEEE arithmetic for the scope: XLA's CPU threads flush subnormals to zero (FTZ/DAZ), which
+// would read a subnormal input as 0 instead of reporting it OUT_OF_RANGE, and give other bits
+// than the numpy binding.
+class IeeeMode {
+ public:
+#if defined(__SSE__)
+  IeeeMode() : saved_(_mm_getcsr()) { _mm_setcsr(saved_ & ~0x8040u); }
+  ~IeeeMode() { _mm_setcsr(saved_); }
+
+ private:
+  unsigned saved_;
+#endif
+};
+
 Workspace& ThreadWorkspace() {
   static thread_local Workspace ws;
   return ws;
@@ -129,6 +147,7 @@ struct Batch {
   int64_t problems() const { return queries * dims; }
 
   void Run(int64_t begin, int64_t end, const Options& opt) const {
+    IeeeMode ieee;
     Workspace& ws = ThreadWorkspace();
     ws.Resize(t_len);
     const int64_t* ob = out_batch.data();

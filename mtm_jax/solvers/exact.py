@@ -376,7 +376,7 @@ class Exact(Solver):
         no_bounds = ~jnp.any(has_lo | has_hi, axis=0)
         state = _IPMState(delta, zl, zu, mu0, jnp.zeros_like(mu0, jnp.int32), skip | no_bounds)
 
-        m0, m1, m2 = D2_COLUMNS.bands(fixed)
+        m0, m1, m2 = D2_COLUMNS.bands(fixed, lo.dtype)
 
         def cond(s: _IPMState):
             return jnp.any(~s.done) & (jnp.max(s.iterations) < self.max_ipm_iterations)
