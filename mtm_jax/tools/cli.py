@@ -9,6 +9,7 @@
     mtm adapt CONFIG [--out DIR]              experiments.adaptation
     mtm template CONFIG [--out DIR]           experiments.template
     mtm execute CONFIG [--out DIR]            experiments.execution (needs the sim extra)
+    mtm studio [--port P] [--robot R] [--config FILE]   the interactive web view (studio extra)
     mtm --version
 
 A user's mistake (a missing file, an invalid config, an output folder of another
@@ -142,6 +143,17 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("config", metavar="CONFIG", help="YAML experiment configuration")
         p.add_argument("--out", metavar="DIR", help="output folder (default: from the config)")
         p.set_defaults(handler=_cmd_experiment, module=exp.module)
+
+    p = sub.add_parser("studio", help="the interactive web view (viser; the studio extra)",
+                       description="Serve the interactive view (mtm_jax.tools.studio) on this "
+                       "machine: drag the start, goal and obstacles and watch the morph, the "
+                       "DMP and the robot answer.")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1: this machine only)")
+    p.add_argument("--robot", default="katana", help="katana, ur5e or a URDF path")
+    p.add_argument("--config", metavar="FILE", help="open a sweep or execute config's scene")
+    p.set_defaults(handler=_cmd_studio)
     return parser
 
 
@@ -217,6 +229,21 @@ def _cmd_experiment(args) -> int:
     enable_compilation_cache()
     path = module.run(args.config, args.out)
     print(f"results in {path}")
+    return 0
+
+
+def _cmd_studio(args) -> int:
+    try:
+        from mtm_jax.tools.studio.app import serve
+    except ModuleNotFoundError as exc:
+        raise _UserError(f"the studio needs {exc.name!r}: pip install -e \".[studio]\"") from None
+    enable_compilation_cache()
+    try:
+        serve(host=args.host, port=args.port, robot=args.robot, config=args.config)
+    except KeyboardInterrupt:
+        print("mtm studio: stopped", file=sys.stderr)
+    except ValueError as exc:
+        raise _UserError(str(exc)) from None
     return 0
 
 

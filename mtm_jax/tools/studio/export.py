@@ -1,0 +1,208 @@
+"""Snapshots: the studio's scene as configs that ``mtm sweep``, ``mtm adapt`` and ``mtm execute``
+run, and as a PNG.
+
+- :func:`sweep_config`: this very query (explicit start and goal, the same demo, T and
+  bounds): ``mtm sweep`` reproduces the morph view's morph (without obstacles or a goal
+  move, which a sweep has not).
+- :func:`execute_config`: the robot view's execution (the same letter, board, start, goal,
+  obstacles or goal move): ``mtm execute`` runs what the studio's Execute ran.
+- :func:`adapt_config`: ``mtm adapt``'s experiment of the same kind (obstacles: Fig. 6a;
+  a goal move: Fig. 6b) on the same shape, demo and T, with random queries and obstacles of
+  the scene's sizes (the adaptation experiments draw their scenes; they take no explicit
+  one).
+- :func:`write_snapshot` writes them (YAML, a header saying what each holds) and the PNG.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from mtm_jax.tools.studio.robot import Board, execution_request
+from mtm_jax.tools.studio.scene import Scene, Setup, endpoints, load_demo
+
+
+def _floats(a) -> list[float]:
+    return [float(v) for v in np.asarray(a, np.float64).ravel()]
+
+
+def _dataset(setup: Setup, folder: Path | None, name: str) -> dict:
+    if setup.demo_file is None:
+        return {"source": "lasa", "shapes": [setup.shape], "demos": [setup.demo_index],
+                "resample": setup.samples}
+    rel = Path(setup.demo_file).name
+    if folder is not None:  # the config names its demo relative to itself
+        target = folder / f"{name}_demo{Path(setup.demo_file).suffix}"
+        if Path(setup.demo_file).resolve() != target.resolve():
+            shutil.copyfile(setup.demo_file, target)
+        rel = target.name
+    return {"source": "files", "files": [rel], "resample": setup.samples}
+
+
+def sweep_config(setup: Setup, name: str, folder: Path | None = None) -> dict:
+    """The ``mtm sweep`` config of the morph view's query (``folder``: where the config will
+    be written, for a demo file copied beside it)."""
+    demo = load_demo(setup).x
+    start, goal, _ = endpoints(setup, demo)
+    if setup.bounds == "band":
+        bounds = {"kind": "band", "relative_width": float(setup.band_width)}
+    elif setup.bounds == "box":
+        bounds = {"kind": "box", "lower": _floats(setup.box_lower),
+                  "upper": _floats(setup.box_upper)}
+    else:
+        bounds = {"kind": "none"}
+    return {"name": name, "dataset": _dataset(setup, folder, name),
+            "queries": {"kind": "explicit", "starts": [_floats(start)], "goals": [_floats(goal)]},
+            "bounds": bounds, "solver": {"name": "exact"}, "chunk_size": 1,
+            "output": {"dir": f"results/{name}_sweep", "trajectories": True, "table": "csv"},
+            "figures": {"enabled": True, "overview": False, "per_shape": True,
+                        "queries_per_demo": 1}}
+
+
+def adapt_config(setup: Setup, name: str) -> dict | None:
+    """``mtm adapt``'s experiment like the scene (None without obstacles or a goal move, or
+    for a demo file: the adaptation experiments run LASA shapes)."""
+    if setup.demo_file is not None or not (setup.obstacles or setup.goal_move):
+        return None
+    demo = load_demo(setup).x
+    start, goal, moved = endpoints(setup, demo)
+    doc = {"name": name, "data": {"shapes": [setup.shape], "demo": setup.demo_index,
+                                  "resample": setup.samples},
+           "queries": {"count": 10, "seed": 0,
+                       "start_offset": float(np.abs(start - demo[0]).max()),
+                       "goal_offset": float(np.abs(goal - demo[-1]).max())},
+           "figures": {"shapes": 1}, "output": {"dir": f"results/{name}_adapt"}}
+    if setup.obstacles:
+        r = [float(o.radius) for o in setup.obstacles]
+        n = len(r)
+        doc.update(experiment="obstacles",
+                   obstacles={"count": [min(n, 8), min(n, 8)], "radius": [max(min(r), 1e-6),
+                                                                          max(max(r), 1e-6)]},
+                   avoid={"window": None, "margin": 0.0, "max_iterations": 10})
+    else:
+        doc.update(experiment="perturbation",
+                   perturbation={"at": [float(setup.move_at)],
+                                 "goal_shift": float(np.abs(moved - goal).max())})
+    return doc
+
+
+def execute_config(setup: Setup, board: Board, robot: str, name: str) -> dict:
+    """The ``mtm execute`` config of the robot view's execution (:mod:`.robot`)."""
+    from experiments.execution.config import GeneralizationConfig
+
+    req = execution_request(setup, board)
+    doc = {"name": name, "experiment": req.experiment, "robot": robot,
+           "demo": {"shape": setup.shape, "index": setup.demo_index, "samples": setup.samples,
+                    "size": float(board.size), "center": _floats(board.center),
+                    "board_z": float(board.board_z)},
+           "duration": float(board.duration),
+           "queries": [{"name": "studio", "start": _floats(req.start_offset),
+                        "goal": _floats(req.goal_offset)}],
+           "render": False}
+    if req.experiment == "obstacle":
+        doc["obstacles"] = [{"at": float(at), "offset": _floats(off), "radius": float(r)}
+                            for at, off, r in req.obstacles]
+    elif req.experiment == "goal_move":
+        doc["goal_moves"] = [{"t": float(t), "shift": _floats(s)} for t, s in req.goal_moves]
+        doc["retime"] = ["smooth"]
+    # The output folder's key: `out_dir` or `output: {dir}`, whichever the model has.
+    if "out_dir" in GeneralizationConfig.model_fields:
+        doc["out_dir"] = f"results/{name}_execute"
+    else:
+        doc["output"] = {"dir": f"results/{name}_execute"}
+    return doc
+
+
+def _header(what: str, command: str, note: str) -> str:
+    lines = [f"# {what}", f"#   {command}"]
+    if note:
+        lines.append(f"# Not in this config: {note}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_snapshot(setup: Setup, scene: Scene, board: Board, robot: str, folder, name: str,
+                   dmp: np.ndarray | None = None) -> dict[str, Path]:
+    """Write the snapshot's configs and PNG into ``folder``.
+
+    Returns:
+        ``{"sweep": path, "adapt": path (if any), "execute": path (LASA only), "png": path}``.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+    lost = [w for w, on in (("the obstacles", setup.obstacles), ("the goal move",
+                                                                 setup.goal_move)) if on]
+    docs = [("sweep", sweep_config(setup, name, folder),
+             "mtm sweep of the morph view's query (mtm studio snapshot)",
+             " and ".join(lost) + " (a sweep has neither)" if lost else "")]
+    adapt = adapt_config(setup, name)
+    if adapt is not None:
+        docs.append(("adapt", adapt, f"mtm adapt experiment '{adapt['experiment']}' on the "
+                     "scene's shape, demo and T (mtm studio snapshot)",
+                     "this scene's own start, goal and obstacles (the experiment draws random "
+                     "ones of the scene's sizes)"))
+    if setup.demo_file is None:
+        req = execution_request(setup, board)
+        docs.append(("execute", execute_config(setup, board, robot, name),
+                     "mtm execute of the robot view's execution (mtm studio snapshot)",
+                     req.note))
+    for kind, doc, what, note in docs:
+        path = folder / f"{name}_{kind}.yaml"
+        cmd = f"mtm {kind} {path.name}" + (" (from this folder)" if kind == "sweep" and
+                                           setup.demo_file else "")
+        path.write_text(_header(what, cmd, note) + yaml.safe_dump(doc, sort_keys=False))
+        out[kind] = path
+    out["png"] = write_png(scene, folder / f"{name}.png", dmp)
+    return out
+
+
+def write_png(scene: Scene, path, dmp: np.ndarray | None = None) -> Path:
+    """The morph view as a PNG (matplotlib): demo (blue), morph (red), the morph before a
+    goal move (dashed), DMP (green), bounds (grey), pins (orange), obstacles."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    try:
+        if scene.lower is not None:
+            lo, hi = scene.lower, scene.upper
+            for k in range(0, lo.shape[0], max(lo.shape[0] // 40, 1)):
+                w, h = np.minimum(hi[k] - lo[k], 1e6)
+                if np.all(np.isfinite([w, h])):
+                    ax.add_patch(Rectangle(lo[k], w, h, fill=False, lw=0.4, color="0.6"))
+        ax.plot(*scene.demo.T, color=(0.0, 0.35, 1.0), lw=2, label="demo")
+        if scene.nominal is not None:
+            ax.plot(*scene.nominal.T, "--", color=(0.9, 0.5, 0.5), lw=1.2,
+                    label="before the goal move")
+        if dmp is not None:
+            ax.plot(*dmp.T, color=(0.0, 0.65, 0.25), lw=1.5, label="DMP")
+        if scene.morph is not None:
+            ax.plot(*scene.morph.T, color=(0.9, 0.08, 0.08), lw=2,
+                    label="morph" + ("" if scene.certified else " (NOT certified)"))
+            if len(scene.pins):
+                ax.plot(*scene.pins.T, "o", color=(1.0, 0.55, 0.0), ms=3, label="pins")
+        for c in scene.obstacles:
+            ax.add_patch(Circle(c[:2], c[2], color=(0.5, 0.2, 0.7), alpha=0.35))
+        ax.plot(*scene.start, "ks", ms=5)
+        ax.plot(*scene.goal, "k*", ms=9)
+        if scene.moved_goal is not None:
+            ax.plot(*scene.moved_goal, "*", color=(0.9, 0.08, 0.08), ms=9)
+        title = (f"J = {scene.cost:.4g}, {'certified' if scene.certified else 'NOT certified'}"
+                 if scene.morph is not None else f"refused: {scene.message}")
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        fig.savefig(path)
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+__all__ = ["adapt_config", "execute_config", "sweep_config", "write_png", "write_snapshot"]
