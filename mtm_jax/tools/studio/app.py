@@ -92,6 +92,7 @@ class Studio:
         self._build_gui()
         self.update()  # the first solve compiles (seconds); not a latency to report
         self.latencies.clear()
+        self.update()
         self.server.initial_camera.position = (0.0, 0.0, 2.4)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.server.initial_camera.up = (0.0, 1.0, 0.0)
@@ -395,7 +396,7 @@ class Studio:
 
     def _draw_morph(self, sc: Scene, source: str) -> None:
         scene = self.server.scene
-        self._line("/morph/demo", sc.demo, DEMO_RGB, 4.0, z=-0.002)
+        self._line("/morph/demo", sc.demo, DEMO_RGB, 7.0, z=-0.002)
         self._line("/morph/nominal", sc.nominal, NOMINAL_RGB, 2.0, z=-0.001)
         self._line("/morph/morph", sc.morph, MORPH_RGB, 4.0, z=0.0)
         self._draw_bounds(sc)
@@ -453,7 +454,7 @@ class Studio:
                 curves["DMP"] = self.dmp
             except ValueError as exc:
                 note = f"\n\nDMP not drawn: {exc}"
-        self._line("/morph/dmp", self.dmp, DMP_RGB, 3.0, z=-0.0015)
+        self._line("/morph/dmp", self.dmp, DMP_RGB, 2.5, z=-0.0015)
         if not curves:
             self.gui_metrics.content = "Nothing to compare." + note
             return
