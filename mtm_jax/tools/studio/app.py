@@ -192,6 +192,13 @@ class Studio:
         gui.configure_theme(control_width="large")
         self.gui_view = gui.add_button_group("View", ("Morph", "Robot"))
         self.gui_view.on_click(lambda e: self._show_view(e.target.value))
+        gui.add_markdown("<span style='color:#005aff'>&#9473; demo</span> "
+                         "<span style='color:#e61414'>&#9473; morph</span> "
+                         "<span style='color:#f09696'>&#9473; before the goal move</span> "
+                         "<span style='color:#00a03c'>&#9473; DMP</span> "
+                         "<span style='color:#969696'>&#9633; bounds</span> "
+                         "<span style='color:#ff8c00'>&#9679; pins</span> "
+                         "<span style='color:#8232b4'>&#9679; obstacles</span>")
         self.gui_status = gui.add_markdown("")
         tabs = gui.add_tab_group()
 
@@ -234,6 +241,8 @@ class Studio:
                                                step=0.5)
             self.gui_holds = gui.add_text("Holds (t0-t1, ... s)", "")
             self.gui_pushes = gui.add_text("Pushes (t0-t1:fx,fy,fz; ...)", "")
+            self.gui_appear = gui.add_number("Obstacles appear at (s; 0: known at start)", 0.0,
+                                             min=0.0, max=30.0, step=0.1)
             self.gui_execute = gui.add_button("Execute")
             self.gui_robot_md = gui.add_markdown("Press Execute to run the plan in MuJoCo.")
             self.gui_play = gui.add_checkbox("Play", False)
@@ -594,7 +603,8 @@ class Studio:
         return Board(size=float(self.gui_size.value),
                      center=tuple(float(v) for v in self.gui_center.value),
                      board_z=float(self.gui_z.value), duration=float(self.gui_duration.value),
-                     holds=holds, pushes=pushes)
+                     holds=holds, pushes=pushes,
+                     obstacles_appear=float(self.gui_appear.value) or None)
 
     def _draw_robot_static(self, req) -> None:
         from mtm_jax.tools.studio.robot import board_map

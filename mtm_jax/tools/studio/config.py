@@ -105,6 +105,8 @@ def _from_execute(path) -> tuple[Setup, Board]:
         obs = tuple(Obstacle(tuple(map(float, free[round(o.at * (t - 1))] + back(o.offset))),
                              float(o.radius / scale)) for o in cfg.obstacles)
         setup = setup.replace(obstacles=obs)
+        board = Board(size=d.size, center=tuple(d.center), board_z=d.board_z,
+                      duration=cfg.duration, obstacles_appear=cfg.obstacles[0].appears)
     elif cfg.experiment == "goal_move":
         m = cfg.goal_moves[0]
         setup = setup.replace(goal_move=True, move_at=float(m.t / cfg.duration),

@@ -104,7 +104,8 @@ def execute_config(setup: Setup, board: Board, robot: str, name: str) -> dict:
            "render": False}
     if req.experiment == "obstacle":
         doc["obstacles"] = [{"at": float(at), "offset": _floats(off), "radius": float(r)}
-                            for at, off, r in req.obstacles]
+                            | ({} if appears is None else {"appears": float(appears)})
+                            for at, off, r, appears in req.obstacles]
     elif req.experiment == "goal_move":
         doc["goal_moves"] = [{"t": float(t), "shift": _floats(s)} for t, s in req.goal_moves]
         doc["retime"] = ["smooth"]

@@ -36,6 +36,9 @@ class Board:
         holds: ``((t0, t1), ...)`` s: the TCP held in place (:class:`~mtm_jax.execution.Hold`).
         pushes: ``((t0, t1, fx, fy, fz), ...)`` s and N: a force on the TCP
             (:class:`~mtm_jax.execution.Push`).
+        obstacles_appear: s, when the morph view's obstacles appear while the arm moves
+            (:class:`~mtm_jax.execution.ObstacleAppears`: Algorithm 2 on the rest of the
+            plan), or None: known at the start (Algorithm 4 lines 4-5).
     """
 
     size: float = 0.12
@@ -44,6 +47,7 @@ class Board:
     duration: float = 4.0
     holds: tuple[tuple[float, float], ...] = ()
     pushes: tuple[tuple[float, float, float, float, float], ...] = ()
+    obstacles_appear: float | None = None
 
 
 def demo_config(setup: Setup, board: Board):
@@ -84,8 +88,9 @@ class ExecutionRequest(NamedTuple):
         experiment: the execute experiment that runs it: ``"generalization"``,
             ``"obstacle"`` or ``"goal_move"``.
         start_offset, goal_offset: ``(2,)`` m, the new start and goal from the letter's ends.
-        obstacles: ``((at, (dx, dy), radius), ...)``: the execute experiment's obstacle specs
-            (centre at the free plan's sample ``round(at (T - 1))`` plus the offset, m).
+        obstacles: ``((at, (dx, dy), radius, appears), ...)``: the execute experiment's
+            obstacle specs (centre at the free plan's sample ``round(at (T - 1))`` plus the
+            offset, m; ``appears``: s, or None for known at the start).
         goal_moves: ``((t, (dx, dy)), ...)`` s and m.
         centers, radii: ``(K, 2)`` and ``(K,)`` m, the obstacles on the board.
         note: what the exported config leaves out of the scene (or "").
@@ -121,7 +126,7 @@ def execution_request(setup: Setup, board: Board) -> ExecutionRequest:
         for c, r in zip(centers, radii):
             k = int(np.argmin(np.linalg.norm(free_plan - c, axis=1)))
             obstacles.append((k / (t - 1), tuple(float(v) for v in c - free_plan[k]),
-                              float(r)))
+                              float(r), board.obstacles_appear))
     moves = ()
     if setup.goal_move:
         k = switch_sample(setup.move_at, t)
@@ -157,7 +162,7 @@ def run_execution(sim, setup: Setup, board: Board, request: ExecutionRequest | N
     """
     import mtm_jax
     from experiments.execution.compute import letter_on_board, shifted
-    from mtm_jax.execution import GoalMove, Hold, Push, execute
+    from mtm_jax.execution import GoalMove, Hold, ObstacleAppears, Push, execute
 
     req = execution_request(setup, board) if request is None else request
     poses = letter_on_board(demo_config(setup, board))
@@ -169,6 +174,9 @@ def run_execution(sim, setup: Setup, board: Board, request: ExecutionRequest | N
     events += [Hold(t0, t1) for t0, t1 in board.holds]
     events += [Push(t0, t1, np.array(f)) for t0, t1, *f in board.pushes]
     spheres = mtm_jax.Spheres(req.centers, req.radii) if len(req.radii) else None
+    if spheres is not None and board.obstacles_appear is not None:
+        events.append(ObstacleAppears(board.obstacles_appear, spheres))
+        spheres = None
     log = execute(sim, poses, start, goal, board.duration, events=events, obstacles=spheres,
                   obstacle_dims=(0, 1))
     return log, req

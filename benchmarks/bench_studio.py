@@ -1,0 +1,119 @@
+"""Benchmark: the studio's latency from a moved goal to the re-drawn morph (server-side).
+
+Starts :class:`mtm_jax.tools.studio.app.Studio` on a free local port, optionally with a
+headless Chromium connected (``--browser``: the scene messages then really go out to a
+client), and moves the goal ``--moves`` times along a circle through the server API
+(``studio.update(goal=...)``, what a drag of the goal handle does), for three scenes at
+``--samples`` T: a band, a band with an obstacle on the path, a band with a mid-motion goal
+move (Algorithm 3). Prints, per scene, the median and 95th percentile of the latency shown
+in the page (change received -> last morph node sent) and of the solve alone, the share of
+certified answers, the load average and the versions. ``--screenshot PATH`` also saves the
+browser's view of the first scene (the README's ``docs/studio.png``).
+
+    python benchmarks/bench_studio.py --browser
+    python benchmarks/bench_studio.py --browser --screenshot docs/studio.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def measure(studio, setup, moves: int, radius: float) -> dict:
+    studio.update(**{k: getattr(setup, k) for k in setup.__dataclass_fields__})
+    studio.update(goal=tuple(studio.scene.goal))  # compiles this scene's kernels
+    studio.latencies.clear()
+    goal0 = np.array(studio.scene.goal)
+    lat, solve, ok = [], [], 0
+    for k in range(moves):
+        a = 2 * np.pi * k / moves
+        sc = studio.update(goal=tuple(goal0 + radius * np.array([np.cos(a), np.sin(a)])))
+        lat.append(studio.latency_ms)
+        solve.append(sc.solve_ms)
+        ok += bool(sc.certified)
+    return {"latency_ms": np.percentile(lat, [50, 95]), "solve_ms": np.percentile(solve, [50, 95]),
+            "certified": ok / moves, "message": studio.scene.message}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--moves", type=int, default=200, help="goal moves per scene (200)")
+    p.add_argument("--samples", type=int, default=200, help="T (200)")
+    p.add_argument("--browser", action="store_true", help="connect a headless Chromium")
+    p.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
+    p.add_argument("--screenshot", metavar="PATH", help="save the browser's view (PNG)")
+    args = p.parse_args(argv)
+
+    import jax
+
+    from mtm_jax.tools.studio.app import Studio
+    from mtm_jax.tools.studio.scene import Obstacle, Setup, solve
+
+    base = Setup(samples=args.samples, bounds="band", band_width=0.5)
+    free = solve(base.replace(bounds="none")).morph
+    span = float(np.ptp(free, 0).max())
+    scenes = {
+        "band": base,
+        "band + obstacle": base.replace(obstacles=(Obstacle(tuple(free[len(free) // 2]),
+                                                            0.06 * span),)),
+        "band + goal move at T/2": base.replace(goal_move=True, move_at=0.5,
+                                                moved_goal=tuple(free[-1] + 0.1 * span)),
+    }
+    studio = Studio(port=0, setup=base, snapshot_dir=tempfile.mkdtemp())
+    ctx = pw = None
+    try:
+        if args.browser:
+            from playwright.sync_api import sync_playwright
+
+            pw = sync_playwright().start()
+            ctx = pw.chromium.launch_persistent_context(
+                tempfile.mkdtemp(), executable_path=args.chromium, args=FLAGS, headless=True,
+                viewport={"width": 1280, "height": 800})
+            page = ctx.new_page()
+            page.goto(studio.url)
+            deadline = time.monotonic() + 60
+            while not studio.server.get_clients() and time.monotonic() < deadline:
+                time.sleep(0.1)
+        print(f"T = {args.samples}, {args.moves} goal moves per scene, browser "
+              f"{'connected' if args.browser else 'none'}")
+        for name, setup in scenes.items():
+            r = measure(studio, setup, args.moves, 0.05 * span)
+            print(f"{name:26s} latency median {r['latency_ms'][0]:6.1f} ms, p95 "
+                  f"{r['latency_ms'][1]:6.1f} ms | solve median {r['solve_ms'][0]:6.1f} ms, "
+                  f"p95 {r['solve_ms'][1]:6.1f} ms | certified {100 * r['certified']:.0f} %"
+                  + (f" | {r['message']}" if r["message"] else ""))
+        if args.screenshot and ctx is not None:
+            studio.update(**{k: getattr(base, k) for k in base.__dataclass_fields__})
+            studio.update(goal=tuple(np.array(studio.scene.goal) + [8.0, -6.0]),
+                          start=tuple(np.array(studio.scene.start) + [-3.0, 4.0]))
+            time.sleep(2.0)
+            page.screenshot(path=args.screenshot)
+            print(f"screenshot: {args.screenshot}")
+    finally:
+        if ctx is not None:
+            ctx.close()
+            pw.stop()
+        studio.close()
+    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs, python "
+          f"{platform.python_version()}, jax {jax.__version__}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
