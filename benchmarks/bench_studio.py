@@ -66,11 +66,12 @@ def main(argv=None) -> int:
     from mtm_jax.tools.studio.scene import Obstacle, Setup, solve
 
     base = Setup(samples=args.samples, bounds="band", band_width=0.5)
-    free = solve(base.replace(bounds="none")).morph
+    free = solve(base).morph  # the obstacle goes on the bounded morph's middle sample
     span = float(np.ptp(free, 0).max())
     scenes = {
         "band": base,
-        "band + obstacle": base.replace(obstacles=(Obstacle(tuple(free[len(free) // 2]),
+        "band + obstacle": base.replace(obstacles=(Obstacle(tuple(free[len(free) // 2]
+                                                                  + 0.01 * span),
                                                             0.06 * span),)),
         "band + goal move at T/2": base.replace(goal_move=True, move_at=0.5,
                                                 moved_goal=tuple(free[-1] + 0.1 * span)),
@@ -99,9 +100,12 @@ def main(argv=None) -> int:
                   f"p95 {r['solve_ms'][1]:6.1f} ms | certified {100 * r['certified']:.0f} %"
                   + (f" | {r['message']}" if r["message"] else ""))
         if args.screenshot and ctx is not None:
-            studio.update(**{k: getattr(base, k) for k in base.__dataclass_fields__})
-            studio.update(goal=tuple(np.array(studio.scene.goal) + [8.0, -6.0]),
-                          start=tuple(np.array(studio.scene.start) + [-3.0, 4.0]))
+            shown = scenes["band + obstacle"]
+            studio.update(**{k: getattr(shown, k) for k in shown.__dataclass_fields__})
+            studio.update(goal=tuple(studio.scene.goal))  # a latency without compilation
+            close = page.locator(".mantine-Notification-closeButton")
+            for i in range(close.count()):  # "software WebGL" notices of headless Chromium
+                close.nth(0).click(timeout=2000)
             time.sleep(2.0)
             page.screenshot(path=args.screenshot)
             print(f"screenshot: {args.screenshot}")

@@ -82,11 +82,13 @@ def shot(page, name, report) -> np.ndarray:
 @pytest.fixture
 def report(request):
     term = request.config.pluginmanager.get_plugin("terminalreporter")
+    capture = request.config.pluginmanager.get_plugin("capturemanager")
 
     def write(line):
         print(line)
-        if term is not None:
-            term.write_line(line)
+        if term is not None and capture is not None:
+            with capture.global_and_fixture_disabled():
+                term.write_line(line)
 
     return write
 
