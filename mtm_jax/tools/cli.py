@@ -234,9 +234,12 @@ def _cmd_experiment(args) -> int:
 
 def _cmd_studio(args) -> int:
     try:
+        import viser  # noqa: F401 - the studio extra
+
         from mtm_jax.tools.studio.app import serve
-    except ModuleNotFoundError as exc:
-        raise _UserError(f"the studio needs {exc.name!r}: pip install -e \".[studio]\"") from None
+    except ImportError as exc:
+        raise _UserError(f"the studio needs {exc.name or 'viser'!r}, which is not installed: "
+                         "pip install -e \".[studio]\"") from None
     enable_compilation_cache()
     try:
         serve(host=args.host, port=args.port, robot=args.robot, config=args.config)

@@ -75,3 +75,12 @@ def test_mtm_studio_with_a_bad_config_is_one_line_on_stderr(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("mtm studio: error:") and "expected a sweep config" in err
     assert "Traceback" not in err
+
+
+def test_mtm_studio_without_viser_says_which_extra(monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "viser", None)  # as if not installed
+    assert cli.main(["studio", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "viser" in err and ".[studio]" in err and "Traceback" not in err

@@ -14,6 +14,7 @@ change to the last morph node sent to the browsers.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import traceback
@@ -278,8 +279,8 @@ class Studio:
         self.gui_obstacle.on_update(lambda e: self._select_obstacle())
 
         def on_dmp(handle, key, f):
-            handle.on_update(lambda e: self._request(time.perf_counter(), dmp=self.setup.dmp.__class__(
-                **{**self.setup.dmp.__dict__, key: f(e.target.value)})))
+            handle.on_update(lambda e: self._request(time.perf_counter(), dmp=dataclasses.replace(
+                self.setup.dmp, **{key: f(e.target.value)})))
 
         on_dmp(self.gui_dmp_show, "show", bool)
         on_dmp(self.gui_tau, "tau_factor", float)
