@@ -61,6 +61,26 @@ def test_bad_input_is_a_message_in_the_page(studio):
     assert studio.scene.certified
 
 
+def test_an_uploaded_demo_file_is_morphed(studio, tmp_path):
+    from types import SimpleNamespace
+
+    from viser import UploadedFile
+
+    from mtm_jax.data import load_lasa
+
+    d = load_lasa("Angle", resample=300).positions[0]
+    path = tmp_path / "angle.npy"
+    np.save(path, d)
+    event = SimpleNamespace(target=SimpleNamespace(value=UploadedFile("angle.npy",
+                                                                      path.read_bytes())))
+    studio._on_upload(event)
+    assert studio.setup.demo_file.endswith("angle.npy") and studio.scene.certified
+    np.testing.assert_allclose(studio.scene.demo[[0, -1]], d[[0, -1]], atol=1e-9)
+    studio._on_upload(SimpleNamespace(target=SimpleNamespace(value=UploadedFile("x.txt", b"1"))))
+    assert "expected a .npy, .npz or .csv" in studio.gui_status.content
+    studio.update(demo_file=None, start=None, goal=None)
+
+
 def test_snapshot_button_writes_configs_and_png(studio):
     paths = studio.snapshot("snap1")
     assert {"sweep", "execute", "png"} <= set(paths)

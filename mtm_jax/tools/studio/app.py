@@ -352,7 +352,13 @@ class Studio:
             self._status(f"**Input refused:** {exc}")
             return
         self._set_frame(demo.x, reset=demo_changed or self.scene is None)
-        scene = solve(new)
+        try:
+            scene = solve(new)
+        except Exception as exc:  # noqa: BLE001 - a bug, not bad input: say so in the page
+            traceback.print_exc()
+            self._status(f"**Solve failed** (a bug: please report it): {type(exc).__name__}: "
+                         f"{exc}")
+            return
         self.scene = scene
         self._draw_morph(scene, source)
         self.latency_ms = 1e3 * (time.perf_counter() - t0)
