@@ -162,3 +162,12 @@ def test_execute_button_plays_the_arm_back(studio, page, report):
     time.sleep(1.0)
     later = canvas_part(shot(page, "robot_view_playing", report))
     assert np.abs(later.astype(int) - first.astype(int)).sum(axis=-1).astype(bool).sum() > 200
+
+    # An event added at the playback time re-executes with it (a hold: start and end).
+    from mtm_jax.tools.studio.app import _EVENTS
+
+    t_hold = float(pb.t[studio._frame])
+    studio._event_here(_EVENTS[0])
+    assert wait_for(lambda: studio.playback is not pb and not studio._executing, 120)
+    assert studio.gui_holds.value == f"{t_hold:.2f}-{t_hold + 0.3:.2f}"
+    assert "2 event(s) applied" in studio.gui_robot_md.content, studio.gui_robot_md.content

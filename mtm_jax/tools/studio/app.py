@@ -39,6 +39,8 @@ ARM_RGB = (110, 110, 120)
 TCP_RGB = (20, 20, 20)
 
 _SAMPLES = (100, 200, 500, 1000)
+_EVENTS = ("hold the TCP 0.3 s", "push the TCP 5 N along x for 0.2 s",
+           "goal move (the morph view's moved goal)", "obstacles appear")
 
 
 def _polyline(p: np.ndarray) -> np.ndarray:
@@ -248,7 +250,9 @@ class Studio:
             self.gui_robot_md = gui.add_markdown("Press Execute to run the plan in MuJoCo.")
             self.gui_play = gui.add_checkbox("Play", False)
             self.gui_time = gui.add_slider("Time (s)", 0.0, b.duration, 0.01, 0.0)
-            self.gui_hold_here = gui.add_button("Hold here (0.3 s) and re-execute")
+            self.gui_event = gui.add_dropdown("Event at the playback time", _EVENTS,
+                                              initial_value=_EVENTS[0])
+            self.gui_event_here = gui.add_button("Add it and re-execute")
             self.gui_frame_md = gui.add_markdown("")
         with tabs.add_tab("Snapshot"):
             self.gui_name = gui.add_text("Name", "studio")
@@ -289,7 +293,7 @@ class Studio:
         self.gui_execute.on_click(lambda e: threading.Thread(target=self.execute,
                                                              daemon=True).start())
         self.gui_time.on_update(lambda e: self._seek(float(e.target.value)))
-        self.gui_hold_here.on_click(lambda e: self._hold_here())
+        self.gui_event_here.on_click(lambda e: self._event_here(self.gui_event.value))
         self.gui_export.on_click(lambda e: self._export(e.client))
 
         scene = self.server.scene
@@ -647,8 +651,9 @@ class Studio:
         scene.add_point_cloud("/robot/joints", pb.joints[i], (40, 40, 50), point_size=0.03,
                               point_shape="circle")
         if i >= 1:
-            scene.add_line_segments("/robot/tcp_trace", _polyline(pb.tcp[: i + 1]), TCP_RGB,
-                                    thickness=2.0, thickness_units="screen")
+            trace = pb.tcp[: i + 1] + np.array([0.0, 0.0, 0.002])  # above the plan
+            scene.add_line_segments("/robot/tcp_trace", _polyline(trace), TCP_RGB,
+                                    thickness=3.0, thickness_units="screen")
         self.gui_frame_md.content = (f"t = {pb.t[i]:.2f} s: tracking error "
                                      f"{1e3 * pb.tracking_error[i]:.2f} mm (max "
                                      f"{1e3 * pb.tracking_error.max():.2f} mm)")
@@ -668,13 +673,30 @@ class Studio:
             self._draw_frame(i)
             self.gui_time.value = float(pb.t[i])
 
-    def _hold_here(self) -> None:
+    def _event_here(self, kind: str) -> None:
+        """Add the event ``kind`` (one of ``_EVENTS``) at the playback time, re-execute."""
         if self.playback is None:
-            self._robot_status("Execute first: a hold is placed at the playback time.")
+            self._robot_status("Execute first: the event is placed at the playback time.")
             return
         t = float(self.playback.t[self._frame])
-        extra = f"{t:.2f}-{min(t + 0.3, self.gui_duration.value):.2f}"
-        self.gui_holds.value = ", ".join(filter(None, [self.gui_holds.value.strip(), extra]))
+        end = min(t + (0.3 if kind.startswith("hold") else 0.2), float(self.gui_duration.value))
+        if kind.startswith("hold"):
+            self.gui_holds.value = ", ".join(filter(None, [self.gui_holds.value.strip(),
+                                                           f"{t:.2f}-{end:.2f}"]))
+        elif kind.startswith("push"):
+            self.gui_pushes.value = "; ".join(filter(None, [self.gui_pushes.value.strip(),
+                                                            f"{t:.2f}-{end:.2f}:5,0,0"]))
+        elif kind.startswith("goal"):
+            sc = self.scene
+            moved = self.setup.moved_goal
+            if moved is None or not self.setup.goal_move:
+                moved = tuple(float(v) for v in sc.goal + 0.1 * self._extent)
+            self.gui_move.value = True
+            self.gui_move_at.value = float(np.clip(t / float(self.gui_duration.value), 0.05,
+                                                   0.9))
+            self.update(goal_move=True, move_at=self.gui_move_at.value, moved_goal=moved)
+        else:
+            self.gui_appear.value = round(t, 2)
         threading.Thread(target=self.execute, daemon=True).start()
 
     # ------------------------------------------------------------------ snapshots
