@@ -84,3 +84,30 @@ def test_png_shows_the_demo_in_blue_and_the_morph_in_red(tmp_path):
     blue = (img[..., 2] > 0.8) & (img[..., 0] < 0.2)
     red = (img[..., 0] > 0.8) & (img[..., 1] < 0.2) & (img[..., 2] < 0.2)
     assert blue.sum() > 200 and red.sum() > 200
+
+
+def test_execute_and_adapt_snapshots_run(tmp_path, monkeypatch, capsys):
+    """The small ones run: ``mtm execute`` of the robot view's execution reaches the goal,
+    ``mtm adapt`` of an obstacle scene certifies its queries."""
+    import csv
+
+    pytest.importorskip("mujoco", reason="the sim extra (MuJoCo) is not installed")
+    d = load_lasa("Sshape", resample=T).positions[0]
+    setup = Setup(shape="Sshape", bounds="none", start=tuple(d[0] + [1.0, -1.0]),
+                  goal=tuple(d[-1] + [-1.0, 2.0]))
+    paths = write_snapshot(setup, sc.solve(setup), Board(), "katana", tmp_path, "gen")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["execute", str(paths["execute"]), "--out", "ex"]) == 0, \
+        capsys.readouterr().err
+    (row,) = list(csv.DictReader(open(tmp_path / "ex" / "results.csv")))
+    assert row["status"] == "success" and float(row["goal_error_mm"]) < 0.1
+
+    obstacle = Obstacle(tuple(sc.solve(setup).morph[T // 2]), 2.0)
+    with_obstacle = setup.replace(obstacles=(obstacle,))
+    paths = write_snapshot(with_obstacle, sc.solve(with_obstacle), Board(), "katana",
+                           tmp_path, "obs")
+    assert cli.main(["adapt", str(paths["adapt"]), "--out", "ad"]) == 0, \
+        capsys.readouterr().err
+    rows = list(csv.DictReader(open(tmp_path / "ad" / "results.csv")))
+    assert len(rows) == 10
+    assert all(r["converged"] == "True" and r["collision_free"] == "True" for r in rows)
