@@ -2,9 +2,14 @@
 obstacles, goal moves, the DMP and the messages for bad input, against independent
 references (scipy's BVLS, the definitions of the band, J and the goal error)."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
-from scipy.optimize import lsq_linear
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the references
+from _reference import kkt_certificate  # noqa: E402
 
 from mtm_jax.data import load_lasa
 from mtm_jax.results import MorphResult, Status
@@ -18,19 +23,7 @@ def demo_of(shape="GShape", index=0, t=T):
     return load_lasa(shape, resample=t).positions[index]
 
 
-def bvls(demo, start, goal, lower, upper):
-    """One dimension by scipy's bounded-variable least squares on the dense problem."""
-    t = demo.shape[0]
-    d2 = np.zeros((t - 2, t))
-    for j in range(t - 2):
-        d2[j, j:j + 3] = (1.0, -2.0, 1.0)
-    b = d2 @ demo - d2[:, 0] * start - d2[:, -1] * goal
-    res = lsq_linear(d2[:, 1:-1], b, bounds=(lower[1:-1], upper[1:-1]), method="bvls",
-                     tol=1e-15, lsq_solver="exact")
-    return np.concatenate([[start], res.x, [goal]])
-
-
-def test_band_is_the_sweeps_band_and_the_morph_is_the_bvls_optimum():
+def test_band_is_the_sweeps_band_and_the_morph_is_its_optimum():
     d = demo_of("Sshape", 2)
     start, goal = d[0] + [3.0, -2.0], d[-1] + [-4.0, 5.0]
     setup = Setup(shape="Sshape", demo_index=2, start=tuple(start), goal=tuple(goal),
@@ -50,9 +43,10 @@ def test_band_is_the_sweeps_band_and_the_morph_is_the_bvls_optimum():
     s = sc.solve(setup)
     assert s.message is None and s.certified
     span = np.ptp(d, 0).max()
-    for j in range(2):
-        ref = bvls(d[:, j], start[j], goal[j], lo_ref[:, j], hi_ref[:, j])
-        assert np.abs(s.morph[:, j] - ref).max() < 1e-7 * span
+    for j in range(2):  # the KKT conditions, checked with dense numpy linear algebra
+        face_error, min_multiplier, violation = kkt_certificate(
+            d[:, j], s.morph[:, j], lo_ref[:, j], hi_ref[:, j])
+        assert face_error < 1e-9 * span and min_multiplier >= 0 and violation == 0
     assert np.all(s.morph[0] == start) and np.all(s.morph[-1] == goal)
     assert np.all(s.morph >= lo) and np.all(s.morph <= hi)
     # The pins are the interior samples on a bound, and the band is active here.
