@@ -99,6 +99,7 @@ class Studio:
         self.server.initial_camera.position = (0.0, 0.0, 2.4)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
         self.server.initial_camera.up = (0.0, 1.0, 0.0)
+        self.server.on_client_connect(self._camera_for)  # a new page sees the current view
         self._player = threading.Thread(target=self._play_loop, daemon=True)
         self._stop = threading.Event()
         self._player.start()
@@ -469,8 +470,7 @@ class Studio:
         note = ""
         if setup.dmp.show and sc.message is None:
             try:
-                self.dmp = dmp_rollout(setup, demo, sc.start,
-                                       sc.goal if sc.moved_goal is None else sc.goal)
+                self.dmp = dmp_rollout(setup, demo, sc.start, sc.goal)
                 curves["DMP"] = self.dmp
             except ValueError as exc:
                 note = f"\n\nDMP not drawn: {exc}"
