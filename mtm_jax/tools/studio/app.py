@@ -89,6 +89,7 @@ class Studio:
         self._pending: dict = {}
         self._t_first: float | None = None
         self._obstacle_handles: list = []
+        self._sent: dict = {}  # node name -> what was last sent (unchanged nodes are skipped)
         self._executing = False
         self._frame = 0
         self._view = "Morph"
@@ -410,8 +411,15 @@ class Studio:
     def _line(self, name: str, p: np.ndarray | None, rgb, px: float, z: float = 0.0) -> None:
         """A polyline ``p`` ``(N, 2)`` (demo units) as the node ``name``; hidden when None."""
         if p is None or len(p) < 2:
-            self.server.scene.add_line_segments(name, np.zeros((1, 2, 3)), rgb, visible=False)
+            if self._sent.get(name) is not None:
+                self.server.scene.add_line_segments(name, np.zeros((1, 2, 3)), rgb,
+                                                    visible=False)
+            self._sent[name] = None
             return
+        key = (np.asarray(p).tobytes(), self._extent, tuple(self._center))
+        if self._sent.get(name) == key:  # unchanged (the demo, mostly): nothing to send
+            return
+        self._sent[name] = key
         self.server.scene.add_line_segments(name, _polyline(self._to_world(p, z)), rgb,
                                             thickness=px, thickness_units="screen")
 
@@ -448,9 +456,15 @@ class Studio:
     def _draw_bounds(self, sc: Scene) -> None:
         scene = self.server.scene
         if sc.lower is None:
-            scene.add_line_segments("/morph/bounds", np.zeros((1, 2, 3)), BOUNDS_RGB,
-                                    visible=False)
+            if self._sent.get("/morph/bounds") is not None:
+                scene.add_line_segments("/morph/bounds", np.zeros((1, 2, 3)), BOUNDS_RGB,
+                                        visible=False)
+            self._sent["/morph/bounds"] = None
             return
+        key = (sc.lower.tobytes(), sc.upper.tobytes(), self._extent, tuple(self._center))
+        if self._sent.get("/morph/bounds") == key:
+            return
+        self._sent["/morph/bounds"] = key
         t = sc.lower.shape[0]
         span = np.ptp(sc.demo, 0).max()
         lo = np.maximum(sc.lower, sc.demo.min(0) - 2 * span)
