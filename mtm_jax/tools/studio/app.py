@@ -545,6 +545,9 @@ class Studio:
     def _sync_obstacle_handles(self, source: str) -> None:
         scene = self.server.scene
         obs = self.setup.obstacles
+        options = tuple(str(i) for i in range(len(obs))) or ("none",)
+        if tuple(self.gui_obstacle.options) != options:  # obstacles set through the API
+            self.gui_obstacle.options = options
         while len(self._obstacle_handles) < len(obs):
             i = len(self._obstacle_handles)
             h = scene.add_transform_controls(f"/morph/obstacle_handles/{i}", scale=0.08,
