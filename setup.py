@@ -37,7 +37,7 @@ def native_extension():
         include_dirs=[include],
         language="c++",
         extra_compile_args=["-std=c++17", "-O3", "-fopenmp-simd", "-fno-math-errno",
-                            "-ffp-contract=off", "-fvisibility=hidden"],
+                            "-ffp-contract=off", "-fvisibility=hidden", "-Wno-psabi"],
         optional=True,
     )
 

@@ -81,13 +81,27 @@ std::string MakeBroadcast(const char* name, const int64_t* in_dims, int in_rank,
   return "";
 }
 
-// SolveOne compiled twice, for AVX2 and for any x86-64, the better one chosen when the module
-// loads (floating-point contraction is off, so both give the same bits).
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-__attribute__((target_clones("arch=x86-64-v3", "default")))
+// SolveOne compiled twice: four doubles at a time for AVX2 (x86-64-v3), two for any x86-64 (or
+// another CPU), the first where the CPU has it. Floating-point contraction is off, so both give
+// the same bits.
+#if defined(__x86_64__) && defined(__GNUC__)
+__attribute__((target("arch=x86-64-v3"), flatten)) Answer SolveWide(Workspace& ws, int64_t n,
+                                                             double start, double goal,
+                                                             const Options& opt) {
+  return SolveOne<4>(ws, n, start, goal, opt);
+}
+
+bool HasAvx2() {
+  static const bool has = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return has;
+}
 #endif
+
 Answer Solve(Workspace& ws, int64_t n, double start, double goal, const Options& opt) {
-  return SolveOne(ws, n, start, goal, opt);
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (HasAvx2()) return SolveWide(ws, n, start, goal, opt);
+#endif
+  return SolveOne<2>(ws, n, start, goal, opt);
 }
 
 // IEEE arithmetic for the scope: XLA's CPU threads flush subnormals to zero (FTZ/DAZ), which

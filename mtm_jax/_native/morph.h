@@ -24,6 +24,8 @@
 #include <limits>
 #include <vector>
 
+#include "simd.h"
+
 namespace mtm {
 
 // mtm_jax.results.Status codes.
@@ -125,7 +127,9 @@ inline void SetPin(Workspace& ws, int64_t t, bool lo_side, bool hi_side) {
 
 // The optimum of the current face (mtm_jax._face.solve_face), its free samples' violations in
 // ws.cands (those beyond their bound at all; the tolerance is applied by Check).
+template <int W>
 inline Face SolveFace(Workspace& ws, int64_t n, int64_t max_knots) {
+  using P = simd::Pack<W>;
   const uint8_t* pinned = ws.pinned.data();
   const double* v = ws.v.data();
   const double* lo = ws.lo.data();
@@ -247,27 +251,45 @@ inline Face SolveFace(Workspace& ws, int64_t n, int64_t max_knots) {
     const double s1 = (ns - 1.0) * ((2.0 * ns - 1.0) * w0 + (ns + 1.0) * w1) / 6.0;
     const double slope = (v[p1] - vk - s1) / ns;
     // delta = vk + r slope + w0 r (r - 1) / 2 + dw (r^3 - r) / 6, dw = (w1 - w0) / n, in Horner
-    // form (r = t - p0).
+    // form (r = t - p0); with each free sample's bound violation (-inf where unbounded).
     const double half = 0.5 * w0, dw6 = (w1 - w0) / ns / 6.0;
-    double local = 0.0, worst = -kInf, probe = 0.0;
     double* vl = ws.viol.data();
-#pragma omp simd reduction(max : local, worst) reduction(+ : probe)
-    for (int64_t t = p0 + 1; t < p1; ++t) {
+    using V = typename P::V;
+    const V vkv = P::Splat(vk), slv = P::Splat(slope), hav = P::Splat(half),
+            dwv = P::Splat(dw6), one = P::Splat(1.0);
+    V localv = P::Splat(0.0), worstv = P::Splat(-kInf);
+    typename P::M bad = P::False();
+    int64_t t = p0 + 1;
+    for (; t + P::kWidth <= p1; t += P::kWidth) {
+      const V rr = P::Iota(static_cast<double>(t - p0));
+      const V d = vkv + rr * (slv + (rr - one) * (hav + (rr + one) * dwv));
+      P::Store(delta + t, d);
+      localv = P::Max(localv, P::Abs(d));
+      bad |= d != d;
+      const V vi = P::Max(P::Load(lo + t) - d, d - P::Load(hi + t));
+      P::Store(vl + t, vi);
+      worstv = P::Max(worstv, vi);
+    }
+    double local = P::HMax(localv), worst = P::HMax(worstv);
+    bool nan = P::Any(bad);
+    for (; t < p1; ++t) {
       const double rr = static_cast<double>(t - p0);
       const double d = vk + rr * (slope + (rr - 1.0) * (half + (rr + 1.0) * dw6));
       delta[t] = d;
-      local = std::max(local, std::fabs(d));
-      probe += d - d;  // NaN once d is not finite
-      const double vi = std::max(lo[t] - d, d - hi[t]);  // -inf where unbounded
+      const double ad = d < 0.0 ? -d : d;
+      local = ad > local ? ad : local;
+      nan |= d != d;
+      const double below = lo[t] - d, above = d - hi[t];
+      const double vi = above > below ? above : below;
       vl[t] = vi;
-      worst = std::max(worst, vi);
+      worst = vi > worst ? vi : worst;
     }
-    finite &= probe == 0.0;
+    finite &= !nan && local < kInf;
     if (worst > 0.0) {
-      for (int64_t t = p0 + 1; t < p1; ++t)
-        if (vl[t] > 0.0)
-          ws.cands.push_back({static_cast<int32_t>(t), static_cast<int32_t>(k), vl[t],
-                              delta[t] - hi[t] > lo[t] - delta[t]});
+      for (int64_t r = p0 + 1; r < p1; ++r)
+        if (vl[r] > 0.0)
+          ws.cands.push_back({static_cast<int32_t>(r), static_cast<int32_t>(k), vl[r],
+                              delta[r] - hi[r] > lo[r] - delta[r]});
     }
     size = std::max(size, local);
   }
@@ -388,6 +410,7 @@ inline void ChangePins(Workspace& ws, const Face& face, bool careful, bool first
 
 // The active set from the pins in ws.at_lo / ws.at_hi (Exact._level for one column). Returns
 // the face solves spent; ws.delta holds the last face's optimum.
+template <int W>
 inline int64_t ActiveSet(Workspace& ws, int64_t n, const Options& opt, bool* certified) {
   for (int64_t t = 0; t < n; ++t) {
     const uint8_t p = ws.fixed[t] | ws.at_lo[t] | ws.at_hi[t];
@@ -397,7 +420,7 @@ inline int64_t ActiveSet(Workspace& ws, int64_t n, const Options& opt, bool* cer
   int64_t steps = 0;
   *certified = false;
   while (true) {
-    const Face face = SolveFace(ws, n, opt.max_knots);
+    const Face face = SolveFace<W>(ws, n, opt.max_knots);
     const Verdict verdict = Check(ws, n, face);
     const bool careful = steps >= opt.careful_after;
     const bool first_step = steps == 0;
@@ -576,7 +599,9 @@ inline int64_t InteriorPoint(Workspace& ws, int64_t n, double scale, const Optio
 // Solve one problem (mtm_jax.morph: _prepare, Exact, _finish) whose n samples are in ws.demo,
 // ws.lower and ws.upper; computes in double, writes ws.x. The passes over the samples are
 // written branch-free so that the compiler vectorizes them.
+template <int W>
 inline Answer SolveOne(Workspace& ws, int64_t n, double start, double goal, const Options& opt) {
+  using P = simd::Pack<W>;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double* demo = ws.demo.data();
   const double* lower = ws.lower.data();
@@ -587,24 +612,40 @@ inline Answer SolveOne(Workspace& ws, int64_t n, double start, double goal, cons
   double* hi = ws.hi.data();
   Answer ans{0.0, 0.0, 0.0, kSuccess, 0};
   // The inputs' checks (the traced path cannot check values beforehand).
-  double probe = (start - start) + (goal - goal);  // NaN once a value is not finite
-  int64_t nans = 0, crossed = 0;
-  double magnitude = std::max(std::fabs(start), std::fabs(goal));
-  double dmin = kInf, dmax = -kInf;
-#pragma omp simd reduction(+ : probe, nans, crossed) reduction(max : magnitude, dmax) reduction(min : dmin)
-  for (int64_t t = 0; t < n; ++t) {
+  using M = typename P::M;
+  using V = typename P::V;
+  const double mag0 = std::max(std::fabs(start), std::fabs(goal));
+  const V inf = P::Splat(kInf), zero = P::Splat(0.0);
+  V probe_v = zero, mag_v = P::Splat(mag0), dmin_v = inf, dmax_v = -inf;
+  M nan_m = P::False(), cross_m = P::False();
+  int64_t t0 = 0;
+  for (; t0 + P::kWidth <= n; t0 += P::kWidth) {
+    const V d = P::Load(demo + t0), l = P::Load(lower + t0), u = P::Load(upper + t0);
+    probe_v += d - d;  // NaN once a value is not finite
+    nan_m |= (l != l) | (u != u);
+    cross_m |= (l > u) | (l == inf) | (u == -inf);
+    const V al = P::Abs(l), au = P::Abs(u);
+    mag_v = P::Max(mag_v, P::Max(P::Abs(d), P::Max(P::Select(al < inf, al, zero),
+                                                                P::Select(au < inf, au, zero))));
+    dmin_v = P::Min(dmin_v, d);
+    dmax_v = P::Max(dmax_v, d);
+  }
+  double probe = (start - start) + (goal - goal) + P::HSum(probe_v);
+  bool nans = P::Any(nan_m), crossed = P::Any(cross_m);
+  double magnitude = P::HMax(mag_v), dmin = P::HMin(dmin_v), dmax = P::HMax(dmax_v);
+  for (int64_t t = t0; t < n; ++t) {
     const double d = demo[t], l = lower[t], u = upper[t];
     probe += d - d;
-    nans += (l != l) | (u != u);
-    crossed += (l > u) | (l == kInf) | (u == -kInf);
+    nans |= (l != l) | (u != u);
+    crossed |= (l > u) | (l == kInf) | (u == -kInf);
     const double fl = std::fabs(l), fu = std::fabs(u);
     magnitude = std::max(magnitude, std::max(std::fabs(d), std::max(fl < kInf ? fl : 0.0,
                                                                      fu < kInf ? fu : 0.0)));
     dmin = std::min(dmin, d);
     dmax = std::max(dmax, d);
   }
-  const bool finite = probe == 0.0 && nans == 0;
-  const bool infeasible = crossed > 0 || start < lower[0] || start > upper[0] ||
+  const bool finite = probe == 0.0 && !nans;
+  const bool infeasible = crossed || start < lower[0] || start > upper[0] ||
                           goal < lower[n - 1] || goal > upper[n - 1];
   const bool out_of_range = magnitude > opt.max_magnitude ||
                             (magnitude > 0.0 && magnitude < opt.min_magnitude);
@@ -619,24 +660,40 @@ inline Answer SolveOne(Workspace& ws, int64_t n, double start, double goal, cons
   const double off0 = start - demo[0];
   const double off1 = goal - demo[n - 1];
   const double denom = static_cast<double>(n - 1);
-  int64_t active = 0;
-  double bound_size = 0.0;
-#pragma omp simd reduction(+ : active) reduction(max : bound_size)
-  for (int64_t t = 1; t < n - 1; ++t) {
+  const V off0_v = P::Splat(off0), ramp_v = P::Splat(off1 - off0),
+          denom_v = P::Splat(denom);
+  M active_m = P::False();
+  V bound_v = zero;
+  int64_t t1 = 1;
+  for (; t1 + P::kWidth <= n - 1; t1 += P::kWidth) {
+    const V frac = P::Iota(static_cast<double>(t1)) / denom_v;
+    const V b = P::Load(demo + t1) + off0_v + frac * ramp_v;
+    const V lt = P::Load(lower + t1) - b, ht = P::Load(upper + t1) - b;
+    P::Store(base + t1, b);
+    P::Store(lo + t1, lt);
+    P::Store(hi + t1, ht);
+    active_m |= (lt > 0.0) | (ht < 0.0);
+    const V al = P::Abs(lt), ah = P::Abs(ht);
+    bound_v = P::Max(bound_v, P::Max(P::Select(al < inf, al, zero),
+                                           P::Select(ah < inf, ah, zero)));
+  }
+  bool active = P::Any(active_m);
+  double bound_size = P::HMax(bound_v);
+  for (int64_t t = t1; t < n - 1; ++t) {
     const double frac = static_cast<double>(t) / denom;
     const double b = demo[t] + off0 + frac * (off1 - off0);
     const double lt = lower[t] - b, ht = upper[t] - b;
     base[t] = b;
     lo[t] = lt;
     hi[t] = ht;
-    active += (lt > 0.0) | (ht < 0.0);
+    active |= (lt > 0.0) | (ht < 0.0);
     const double al = std::fabs(lt), ah = std::fabs(ht);
     bound_size = std::max(bound_size, std::max(al < kInf ? al : 0.0, ah < kInf ? ah : 0.0));
   }
   base[0] = start;
   base[n - 1] = goal;
   lo[0] = hi[0] = lo[n - 1] = hi[n - 1] = 0.0;
-  if (active == 0) {  // the closed form: x = base exactly (lower <= base <= upper), J = 0
+  if (!active) {  // the closed form: x = base exactly (lower <= base <= upper), J = 0
     std::copy(base, base + n, x);
     return ans;
   }
@@ -648,10 +705,10 @@ inline Answer SolveOne(Workspace& ws, int64_t n, double start, double goal, cons
   bool certified = false;
   int64_t iterations = 0, ipm_its = 0;
   if (opt.method == kInteriorPoint) ipm_its = InteriorPoint(ws, n, scale, opt);
-  iterations = ActiveSet(ws, n, opt, &certified);
+  iterations = ActiveSet<W>(ws, n, opt, &certified);
   if (!certified && opt.method == kAuto) {
     ipm_its = InteriorPoint(ws, n, scale, opt);
-    iterations += ActiveSet(ws, n, opt, &certified);
+    iterations += ActiveSet<W>(ws, n, opt, &certified);
   }
   iterations += ipm_its;
   // x = base + delta, samples on a bound set to it exactly (morph._assemble); J, the bound
@@ -660,32 +717,78 @@ inline Answer SolveOne(Workspace& ws, int64_t n, double start, double goal, cons
   double* dd = ws.dx.data();
   double* w = ws.dzl.data();
   double cost = 0.0, violation = 0.0, xprobe = 0.0, kkt = 0.0;
-#pragma omp simd reduction(max : violation) reduction(+ : xprobe)
-  for (int64_t t = 0; t < n; ++t) {
-    const bool inner = lo[t] != hi[t];
-    const bool at_l = inner & (delta[t] == lo[t]);
-    const bool at_u = inner & !at_l & (delta[t] == hi[t]);
-    double xv = at_l ? lower[t] : (at_u ? upper[t] : base[t] + delta[t]);
-    const double ulps = kRounding * kEps * std::fabs(xv);
-    xv = (xv < lower[t]) & (lower[t] - xv <= ulps) ? lower[t] : xv;
-    xv = (xv > upper[t]) & (xv - upper[t] <= ulps) ? upper[t] : xv;
-    x[t] = xv;
-    dd[t] = xv - base[t];
-    xprobe += xv - xv;
-    violation = std::max(violation, std::max(lower[t] - xv, xv - upper[t]));
+  {
+    const V ulp_v = P::Splat(kRounding * kEps);
+    V viol_v = zero, xprobe_v = zero;
+    int64_t t = 0;
+    for (; t + P::kWidth <= n; t += P::kWidth) {
+      const V l = P::Load(lower + t), u = P::Load(upper + t), lt = P::Load(lo + t),
+              ht = P::Load(hi + t), dl = P::Load(delta + t), b = P::Load(base + t);
+      const M inner = lt != ht;
+      const M at_l = inner & (dl == lt);
+      const M at_u = inner & ~at_l & (dl == ht);
+      V xv = P::Select(at_l, l, P::Select(at_u, u, b + dl));
+      const V ulps = ulp_v * P::Abs(xv);
+      xv = P::Select((xv < l) & (l - xv <= ulps), l, xv);
+      xv = P::Select((xv > u) & (xv - u <= ulps), u, xv);
+      P::Store(x + t, xv);
+      P::Store(dd + t, xv - b);
+      xprobe_v += xv - xv;
+      viol_v = P::Max(viol_v, P::Max(l - xv, xv - u));
+    }
+    violation = P::HMax(viol_v);
+    xprobe = P::HSum(xprobe_v);
+    for (; t < n; ++t) {
+      const bool inner = lo[t] != hi[t];
+      const bool at_l = inner & (delta[t] == lo[t]);
+      const bool at_u = inner & !at_l & (delta[t] == hi[t]);
+      double xv = at_l ? lower[t] : (at_u ? upper[t] : base[t] + delta[t]);
+      const double ulps = kRounding * kEps * std::fabs(xv);
+      xv = (xv < lower[t]) & (lower[t] - xv <= ulps) ? lower[t] : xv;
+      xv = (xv > upper[t]) & (xv - upper[t] <= ulps) ? upper[t] : xv;
+      x[t] = xv;
+      dd[t] = xv - base[t];
+      xprobe += xv - xv;
+      violation = std::max(violation, std::max(lower[t] - xv, xv - upper[t]));
+    }
   }
-#pragma omp simd reduction(+ : cost)
-  for (int64_t j = 0; j < n - 2; ++j) {
-    const double r = (demo[j] - x[j]) - 2.0 * (demo[j + 1] - x[j + 1]) + (demo[j + 2] - x[j + 2]);
-    cost += r * r;
-    w[j + 2] = dd[j] - 2.0 * dd[j + 1] + dd[j + 2];  // (D2 dd)_j, at w[j + 2]
+  {  // J = ||D2 (demo - x)||^2 and w = D2 dd (w[j + 2] = (D2 dd)_j, zero padding around it)
+    V cost_v = zero;
+    const V two = P::Splat(2.0);
+    int64_t j = 0;
+    for (; j + P::kWidth <= n - 2; j += P::kWidth) {
+      const V r = (P::Load(demo + j) - P::Load(x + j)) -
+                  two * (P::Load(demo + j + 1) - P::Load(x + j + 1)) +
+                  (P::Load(demo + j + 2) - P::Load(x + j + 2));
+      cost_v += r * r;
+      P::Store(w + j + 2, P::Load(dd + j) - two * P::Load(dd + j + 1) +
+                                 P::Load(dd + j + 2));
+    }
+    cost = P::HSum(cost_v);
+    for (; j < n - 2; ++j) {
+      const double r = (demo[j] - x[j]) - 2.0 * (demo[j + 1] - x[j + 1]) + (demo[j + 2] - x[j + 2]);
+      cost += r * r;
+      w[j + 2] = dd[j] - 2.0 * dd[j + 1] + dd[j + 2];
+    }
   }
-  w[0] = w[1] = w[n] = w[n + 1] = 0.0;  // zero padding: w[t + 2] = (D2 dd)_t for 0 <= t < n - 2
-#pragma omp simd reduction(max : kkt)
-  for (int64_t t = 0; t < n; ++t) {
-    const double g = w[t] - 2.0 * w[t + 1] + w[t + 2];  // (D2^T D2 dd)_t
-    const double step = dd[t] - std::min(std::max(dd[t] - g / 16.0, lo[t]), hi[t]);
-    kkt = std::max(kkt, std::fabs(step));
+  w[0] = w[1] = w[n] = w[n + 1] = 0.0;
+  {  // the KKT residual: the projected gradient step of dd, g = D2^T D2 dd
+    const V two = P::Splat(2.0), sixteenth = P::Splat(1.0 / 16.0);
+    V kkt_v = zero;
+    int64_t t = 0;
+    for (; t + P::kWidth <= n; t += P::kWidth) {
+      const V g = P::Load(w + t) - two * P::Load(w + t + 1) + P::Load(w + t + 2);
+      const V e = P::Load(dd + t);
+      const V step = e - P::Min(P::Max(e - g * sixteenth, P::Load(lo + t)),
+                                   P::Load(hi + t));
+      kkt_v = P::Max(kkt_v, P::Abs(step));
+    }
+    kkt = P::HMax(kkt_v);
+    for (; t < n; ++t) {
+      const double g = w[t] - 2.0 * w[t + 1] + w[t + 2];
+      const double step = dd[t] - std::min(std::max(dd[t] - g / 16.0, lo[t]), hi[t]);
+      kkt = std::max(kkt, std::fabs(step));
+    }
   }
   ans.cost = cost;
   ans.kkt = kkt / scale;
