@@ -1,21 +1,24 @@
-"""Side-by-side solver benchmark for MTM (issue #2): exact vs the paper's L-BFGS-B (jaxopt),
-scipy's L-BFGS-B loop and the Clarabel QP loop, on the same inputs in one run.
+"""Side-by-side solver benchmark for MTM (issues #2, #11, #16): the exact solver's native
+kernel and its JAX backend against the paper's L-BFGS-B (jaxopt), scipy's L-BFGS-B and the
+Clarabel QP solver, on the same inputs in one run; plus one query's latency and the start-up
+and compile costs a new user meets.
 
-Workloads:
+Workloads (LASA demos resampled to T, random new starts and goals, a band that cuts 20 % into
+the free reproduction on the middle half; with ``--all-active``, the default, only queries
+whose every dimension touches its bounds are kept, as in issue #16's hidden set):
   W1  unbounded, B = 4096 random demos, D = 6, T = 1000 (the closed form; compared with the
       time numpy takes to copy the demos array)
-  W2  bounded, LASA demos resampled to T = 200, B = 1024 random start/goal queries, D = 2,
-      bounds active on part of each trajectory
-  W3  as W2 at LASA's native T = 1000, B = 256
+  W2  bounded, T = 200, B = 1024, D = 2
+  W3  bounded, T = 1000, B = 256
+  W4  bounded, T = 4000, B = 64
 
-For the exact solver also: the same problems through the JAX path (``morph_batch`` inside
-the caller's ``jax.jit``) and the gradient of a loss of ``x`` with respect to all five inputs
-(forward + one VJP), as ratios to the forward solve.
-
-The loop baselines (scipy, Clarabel) and jaxopt run on the first ``--subset`` queries only
-(they are 100-10000x slower); their time is reported per problem, their error against the
-exact solution of the same problems. Every figure is the best of ``--repeat`` runs after a
-warm-up; compile time is the first call minus a warm call.
+For each bounded workload: the native kernel (numpy in and out; and inside the caller's
+``jax.jit``), the JAX backend (``Exact(backend="jax")``, host path and traced), the gradient
+of a loss of ``x`` with respect to all five inputs, and the baselines on the first
+``--subset`` queries, per problem (a problem is one dimension of one query). Clarabel runs two
+ways: as a user would write it (the sparse problem built for every query, then solved) and
+with the problem's constant parts built once. Every time is the best of ``--repeat`` runs
+after a warm-up; errors are against the exact solution of the same problems.
 
     python benchmarks/bench_solvers.py --out benchmarks/results/solvers.json
 """
@@ -26,6 +29,8 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -33,7 +38,11 @@ import jax
 import numpy as np
 
 import mtm_jax
+from mtm_jax import _native
 from mtm_jax.data import lasa_shapes, load_lasa
+
+NATIVE = mtm_jax.Exact(backend="native")
+JAX = mtm_jax.Exact(backend="jax")
 
 
 def best_time(fn, repeat):
@@ -47,49 +56,60 @@ def best_time(fn, repeat):
     return min(times), out
 
 
-def lasa_queries(t: int, b: int, seed: int):
+def lasa_queries(t: int, b: int, seed: int, all_active: bool = True):
     """LASA demos (cycled over shapes and demos), random new starts/goals, and per-query
-    bounds that cut 20 % into the unbounded reproduction on the middle half."""
+    bounds that cut 20 % into the unbounded reproduction on the middle half; with
+    ``all_active``, drawn until ``b`` queries have every dimension on its bounds."""
     rng = np.random.default_rng(seed)
-    demos = np.concatenate([load_lasa(s, resample=t).positions for s in lasa_shapes()])
-    pick = rng.integers(0, len(demos), b)
-    demos = demos[pick]
-    span = np.ptp(demos, axis=1)  # (B, 2)
-    starts = demos[:, 0] + rng.uniform(-0.3, 0.3, (b, 2)) * span
-    goals = demos[:, -1] + rng.uniform(-0.3, 0.3, (b, 2)) * span
-    free = mtm_jax.morph_batch(demos, starts, goals).x
-    free = np.asarray(free)
-    lo_q = np.quantile(free, 0.2, axis=1)
-    hi_q = np.quantile(free, 0.8, axis=1)
-    lo_q = np.minimum(lo_q, np.minimum(starts, goals))
-    hi_q = np.maximum(hi_q, np.maximum(starts, goals))
-    s = np.linspace(0, 1, t)
-    seg = ((s > 0.25) & (s < 0.75))[None, :, None]
-    lower = np.where(seg, lo_q[:, None, :], -np.inf)
-    upper = np.where(seg, hi_q[:, None, :], np.inf)
-    return demos, starts, goals, lower, upper
+    pool = np.concatenate([load_lasa(s, resample=t).positions for s in lasa_shapes()])
+    kept = []
+    while sum(len(k[0]) for k in kept) < b:
+        n = 2 * b
+        demos = pool[rng.integers(0, len(pool), n)]
+        span = np.ptp(demos, axis=1)  # (n, 2)
+        starts = demos[:, 0] + rng.uniform(-0.3, 0.3, (n, 2)) * span
+        goals = demos[:, -1] + rng.uniform(-0.3, 0.3, (n, 2)) * span
+        free = mtm_jax.morph_batch(demos, starts, goals).x
+        lo_q = np.minimum(np.quantile(free, 0.2, axis=1), np.minimum(starts, goals))
+        hi_q = np.maximum(np.quantile(free, 0.8, axis=1), np.maximum(starts, goals))
+        s = np.linspace(0, 1, t)
+        seg = ((s > 0.25) & (s < 0.75))[None, :, None]
+        lower = np.where(seg, lo_q[:, None, :], -np.inf)
+        upper = np.where(seg, hi_q[:, None, :], np.inf)
+        keep = np.ones(n, bool)
+        if all_active:
+            res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
+            keep = np.all(res.iterations > 0, axis=1)
+        kept.append(tuple(a[keep] for a in (demos, starts, goals, lower, upper)))
+    return tuple(np.concatenate([k[i] for k in kept])[:b] for i in range(5))
 
 
-def clarabel_loop(demos, starts, goals, lower, upper, statuses=None):
-    """Clarabel at its default settings, one problem at a time. Its answers are off by up to
-    ~0.5 x demo range here although it reports Solved/AlmostSolved: the Hessian D2'D2 has a
-    condition number ~T^4 (1e9 at T = 200), and the duality-gap test is relative to an
-    objective of size ||D2 demo||^2, so a flat valley ends the search early. Each status is
-    appended to ``statuses`` when given."""
+def clarabel_loop(demos, starts, goals, lower, upper, prebuilt, statuses=None):
+    """Clarabel at its default settings, one problem at a time. ``prebuilt``: the constant
+    parts (D2, P, the identity) built once; else everything built per problem, as a user's
+    loop would. Its answers are off by up to ~0.5 x demo range here although it reports
+    Solved/AlmostSolved: the Hessian D2'D2 has a condition number ~T^4 (1e9 at T = 200), and
+    the duality-gap test is relative to an objective of size ||D2 demo||^2, so a flat valley
+    ends the search early. Each status is appended to ``statuses`` when given."""
     import clarabel
     import scipy.sparse as sp
 
     b, t, d = demos.shape
     n = t - 2
-    d2 = sp.diags([np.ones(n), -2 * np.ones(n), np.ones(n)], [0, 1, 2], shape=(n, t)).tocsc()
-    a = d2[:, 1:-1]
-    p = sp.triu(a.T @ a).tocsc()
-    eye = sp.eye(n, format="csc")
+
+    def constants():
+        d2 = sp.diags([np.ones(n), -2 * np.ones(n), np.ones(n)], [0, 1, 2], shape=(n, t)).tocsc()
+        a = d2[:, 1:-1]
+        return d2, a, sp.triu(a.T @ a).tocsc(), sp.eye(n, format="csc")
+
+    if prebuilt:
+        fixed = constants()
     out = np.empty_like(demos)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     for i in range(b):
         for j in range(d):
+            d2, a, p, eye = fixed if prebuilt else constants()
             rhs = d2 @ demos[i, :, j]
             rhs[0] -= starts[i, j]
             rhs[-1] -= goals[i, j]
@@ -107,106 +127,118 @@ def clarabel_loop(demos, starts, goals, lower, upper, statuses=None):
 
 
 def run_bounded(name, t, b, subset, args, results):
-    demos, starts, goals, lower, upper = lasa_queries(t, b, args.seed)
+    demos, starts, goals, lower, upper = lasa_queries(t, b, args.seed, args.all_active)
     rng = np.ptp(demos, axis=1)  # (B, D) demo range, the error unit
-    t0 = time.perf_counter()
-    first = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
-    jax.block_until_ready(first)
-    t_first = time.perf_counter() - t0
-    t_exact, res = best_time(lambda: mtm_jax.morph_batch(demos, starts, goals, lower, upper),
-                             args.repeat)
-    x_ref = np.asarray(res.x)
     n_prob = b * 2
-    row = {
-        "workload": name, "T": t, "B": b, "D": 2,
-        "exact": {
-            "time_per_problem_s": t_exact / n_prob,
-            "compile_s": max(t_first - t_exact, 0.0),
-            "converged": float(np.mean(res.converged)),
-            "active_problems": float(np.mean(np.asarray(res.iterations) > 0)),
-            "iterations_median": float(np.median(res.iterations)),
-            "iterations_max": int(np.max(res.iterations)),
-            "max_violation_rel": float(np.max(res.max_violation / rng)),
-        },
+    row = {"workload": name, "T": t, "B": b, "D": 2, "all_active": args.all_active}
+    t_native, res = best_time(lambda: mtm_jax.morph_batch(demos, starts, goals, lower, upper,
+                                                          solver=NATIVE), args.repeat)
+    x_ref = np.asarray(res.x)
+    faces = float(np.mean(res.iterations))
+    row["native"] = {
+        "time_per_problem_s": t_native / n_prob,
+        "threads": _native._threads(),
+        "converged": float(np.mean(res.converged)),
+        "active_problems": float(np.mean(res.iterations > 0)),
+        "face_solves_mean": faces,
+        "face_solves_max": int(np.max(res.iterations)),
+        "ns_per_sample_per_face_solve": t_native / n_prob / max(faces, 1e-9) / t * 1e9,
+        "max_violation_rel": float(np.max(res.max_violation / rng)),
     }
+    print(f"  {name} native: {row['native']}", flush=True)
+    if "jax" in args.backends:
+        t0 = time.perf_counter()
+        first = jax.block_until_ready(mtm_jax.morph_batch(demos, starts, goals, lower, upper,
+                                                          solver=JAX))
+        t_first = time.perf_counter() - t0
+        t_jax, res_j = best_time(lambda: mtm_jax.morph_batch(demos, starts, goals, lower, upper,
+                                                             solver=JAX), args.repeat)
+        row["jax_backend"] = {
+            "time_per_problem_s": t_jax / n_prob,
+            "native_speedup": t_jax / t_native,
+            "compile_s": max(t_first - t_jax, 0.0),
+            "same_status": bool(np.array_equal(res_j.status, res.status)),
+            "max_x_diff_rel": float(np.max(np.abs(res_j.x - x_ref) / rng[:, None, :])),
+        }
+        del first
+        print(f"  {name} jax backend: {row['jax_backend']}", flush=True)
     if args.traced:
-        run_traced(row, demos, starts, goals, lower, upper, t_exact, args)
-    k = min(subset, b)
-    sub = tuple(a[:k] for a in (demos, starts, goals, lower, upper))
-    clarabel_statuses: list[str] = []
-    err = lambda x: float(np.max(np.abs(np.asarray(x) - x_ref[:k]) / rng[:k, None, :]))
+        run_traced(row, demos, starts, goals, lower, upper, t_native, args)
     if args.bvls and t <= 200:
         from scipy.optimize import lsq_linear
 
         worst = 0.0
-        for i in range(min(k, 8)):
+        for i in range(min(b, 8)):
             for j in range(2):
                 d2 = np.diff(np.eye(t), 2, axis=0)
                 rhs = d2 @ demos[i, :, j] - d2[:, 0] * starts[i, j] - d2[:, -1] * goals[i, j]
                 r = lsq_linear(d2[:, 1:-1], rhs, bounds=(lower[i, 1:-1, j], upper[i, 1:-1, j]),
                                method="bvls", tol=1e-15, lsq_solver="exact")
                 worst = max(worst, np.max(np.abs(r.x - x_ref[i, 1:-1, j])) / rng[i, j])
-        row["exact"]["max_err_vs_bvls_rel"] = float(worst)
+        row["native"]["max_err_vs_bvls_rel"] = float(worst)
+    k = min(subset, b)
+    sub = tuple(a[:k] for a in (demos, starts, goals, lower, upper))
+    err = lambda x: float(np.max(np.abs(np.asarray(x) - x_ref[:k]) / rng[:k, None, :]))
     for label, solve in [
-        ("jaxopt_lbfgsb", lambda: mtm_jax.morph_batch(*sub, solver="lbfgsb").x),
-        ("scipy_lbfgsb_default", lambda: mtm_jax.morph_batch(*sub, solver="scipy").x),
-        ("scipy_lbfgsb_tight", lambda: mtm_jax.morph_batch(
+        ("clarabel_built_per_problem", lambda st: clarabel_loop(*sub, prebuilt=False,
+                                                                statuses=st)),
+        ("clarabel_prebuilt", lambda st: clarabel_loop(*sub, prebuilt=True, statuses=st)),
+        ("scipy_lbfgsb_default", lambda st: mtm_jax.morph_batch(*sub, solver="scipy").x),
+        ("scipy_lbfgsb_tight", lambda st: mtm_jax.morph_batch(
             *sub, solver=mtm_jax.ScipyLBFGSB(ftol=1e-15, gtol=1e-12)).x),
-        ("clarabel", lambda: clarabel_loop(*sub, statuses=clarabel_statuses)),
+        ("jaxopt_lbfgsb", lambda st: mtm_jax.morph_batch(*sub, solver="lbfgsb").x),
     ]:
         if label not in args.solvers:
             continue
+        statuses: list[str] = []
         t0 = time.perf_counter()
-        x = jax.block_until_ready(solve())
-        t_1 = time.perf_counter() - t0
-        tt, x = best_time(solve, 1) if label == "jaxopt_lbfgsb" else (t_1, x)
+        x = jax.block_until_ready(solve(statuses))
+        tt = time.perf_counter() - t0
+        if label == "jaxopt_lbfgsb":  # jitted: time a second call
+            tt, x = best_time(lambda: solve(statuses), 1)
         row[label] = {
             "time_per_problem_s": tt / (2 * k),
-            "throughput_ratio_exact_over_this": (tt / (2 * k)) / (t_exact / n_prob),
+            "native_throughput_ratio": (tt / (2 * k)) / (t_native / n_prob),
             "max_err_rel": err(x),
             "problems": 2 * k,
         }
-        if label == "jaxopt_lbfgsb":
-            row[label]["compile_s"] = max(t_1 - tt, 0.0)
-        if label == "clarabel":
-            row[label]["statuses"] = {k: clarabel_statuses.count(k)
-                                      for k in sorted(set(clarabel_statuses))}
+        if statuses:
+            row[label]["statuses"] = {s: statuses.count(s) for s in sorted(set(statuses))}
         print(f"  {name} {label}: {row[label]}", flush=True)
     results.append(row)
-    print(f"  {name} exact: {row['exact']}", flush=True)
 
 
-def run_traced(row, demos, starts, goals, lower, upper, t_exact, args):
-    """The same problems through the JAX path (inside the caller's jit), and the cost of
-    the gradient of a loss of ``x`` with respect to all five inputs."""
+def run_traced(row, demos, starts, goals, lower, upper, t_native, args):
+    """The same problems inside the caller's jit (native kernel through XLA's FFI, and the
+    JAX backend), and the gradient of a loss of ``x`` with respect to all five inputs."""
     import jax.numpy as jnp
 
     n_prob = demos.shape[0] * demos.shape[2]
     jargs = [jnp.asarray(a) for a in (demos, starts, goals, lower, upper)]
     weights = jnp.asarray(np.random.default_rng(1).normal(size=demos.shape))
-    forward = jax.jit(lambda *a: mtm_jax.morph_batch(*a).x)
-    t0 = time.perf_counter()
-    jax.block_until_ready(forward(*jargs))
-    t_first = time.perf_counter() - t0
-    t_fwd, _ = best_time(lambda: forward(*jargs), args.repeat)
-    grad = jax.jit(jax.grad(lambda *a: jnp.sum(weights * mtm_jax.morph_batch(*a).x),
-                            argnums=(0, 1, 2, 3, 4)))
-    t0 = time.perf_counter()
-    jax.block_until_ready(grad(*jargs))
-    t_gfirst = time.perf_counter() - t0
-    t_grad, _ = best_time(lambda: grad(*jargs), args.repeat)
-    row["traced"] = {
-        "time_per_problem_s": t_fwd / n_prob,
-        "traced_over_host": t_fwd / t_exact,
-        "compile_s": max(t_first - t_fwd, 0.0),
-    }
-    row["gradient"] = {
-        "time_per_problem_s": t_grad / n_prob,
-        "grad_over_forward": t_grad / t_fwd,
-        "vjp_over_forward": (t_grad - t_fwd) / t_fwd,
-        "compile_s": max(t_gfirst - t_grad, 0.0),
-    }
-    print(f"  traced: {row['traced']}\n  gradient: {row['gradient']}", flush=True)
+    for label, solver in (("native", NATIVE), ("jax", JAX)):
+        if label not in args.backends:
+            continue
+        forward = jax.jit(lambda *a: mtm_jax.morph_batch(*a, solver=solver).x)
+        t0 = time.perf_counter()
+        jax.block_until_ready(forward(*jargs))
+        t_first = time.perf_counter() - t0
+        t_fwd, _ = best_time(lambda: forward(*jargs), args.repeat)
+        grad = jax.jit(jax.grad(lambda *a: jnp.sum(weights * mtm_jax.morph_batch(
+            *a, solver=solver).x), argnums=(0, 1, 2, 3, 4)))
+        t0 = time.perf_counter()
+        jax.block_until_ready(grad(*jargs))
+        t_gfirst = time.perf_counter() - t0
+        t_grad, _ = best_time(lambda: grad(*jargs), args.repeat)
+        row[f"traced_{label}"] = {
+            "time_per_problem_s": t_fwd / n_prob,
+            "over_native_host": t_fwd / t_native,
+            "compile_s": max(t_first - t_fwd, 0.0),
+            "gradient_time_per_problem_s": t_grad / n_prob,
+            "vjp_over_forward": (t_grad - t_fwd) / t_fwd,
+            "gradient_compile_s": max(t_gfirst - t_grad, 0.0),
+        }
+        print(f"  traced {label}: {row[f'traced_{label}']}", flush=True)
 
 
 def run_unbounded(args, results):
@@ -214,19 +246,102 @@ def run_unbounded(args, results):
     demos = np.random.default_rng(args.seed).normal(size=(b, t, d)).cumsum(axis=1)
     starts, goals = demos[:, 0] + 1.0, demos[:, -1] - 1.0
     t_copy, _ = best_time(lambda: demos.copy(), args.repeat)
-    t0 = time.perf_counter()
-    jax.block_until_ready(mtm_jax.morph_batch(demos, starts, goals))
-    t_first = time.perf_counter() - t0
-    t_exact, res = best_time(lambda: mtm_jax.morph_batch(demos, starts, goals), args.repeat)
-    row = {
-        "workload": "W1", "T": t, "B": b, "D": d,
-        "numpy_copy_s": t_copy,
-        "exact": {"time_s": t_exact, "ratio_to_numpy_copy": t_exact / t_copy,
-                  "compile_s": max(t_first - t_exact, 0.0),
-                  "max_cost": float(np.max(res.cost))},
-    }
+    row = {"workload": "W1", "T": t, "B": b, "D": d, "numpy_copy_s": t_copy}
+    for label, solver in (("native", NATIVE), ("jax", JAX)):
+        if label not in args.backends:
+            continue
+        t0 = time.perf_counter()
+        jax.block_until_ready(mtm_jax.morph_batch(demos, starts, goals, solver=solver))
+        t_first = time.perf_counter() - t0
+        t_exact, res = best_time(lambda: mtm_jax.morph_batch(demos, starts, goals,
+                                                             solver=solver), args.repeat)
+        row[label] = {"time_s": t_exact, "ratio_to_numpy_copy": t_exact / t_copy,
+                      "compile_s": max(t_first - t_exact, 0.0),
+                      "max_cost": float(np.max(res.cost))}
     results.append(row)
     print(f"  W1: {row}", flush=True)
+
+
+def run_latency(args, results):
+    """One bounded query (T = 200, D = 3: a LASA S with a third, straight dimension), numpy
+    in and out, called ``--latency-calls`` times: median and 90th percentile."""
+    t = 200
+    demo2 = load_lasa("Sshape", resample=t).positions[0]
+    demo = np.concatenate([demo2, np.linspace(0.0, 10.0, t)[:, None]], axis=1)
+    free = mtm_jax.morph(demo, demo[0] + 3.0, demo[-1] - 2.0).x
+    band = np.abs(np.linspace(-1, 1, t))[:, None] < 0.6
+    mid = 0.5 * (free.max(axis=0) + free.min(axis=0))
+    half = 0.35 * np.ptp(free, axis=0)
+    lower = np.where(band, mid - half, -np.inf)
+    upper = np.where(band, mid + half, np.inf)
+    call = (demo, demo[0] + 3.0, demo[-1] - 2.0, lower, upper)
+    row = {"workload": "latency", "T": t, "D": 3}
+    for label, solver in (("native", NATIVE), ("jax", JAX)):
+        if label not in args.backends:
+            continue
+        res = mtm_jax.morph(*call, solver=solver)
+        times = []
+        for _ in range(args.latency_calls):
+            t0 = time.perf_counter()
+            mtm_jax.morph(*call, solver=solver)
+            times.append(time.perf_counter() - t0)
+        row[label] = {"median_s": float(np.median(times)), "p90_s": float(np.quantile(times, 0.9)),
+                      "face_solves": res.iterations.tolist(),
+                      "certified": bool(np.all(res.converged))}
+    results.append(row)
+    print(f"  latency: {row}", flush=True)
+
+
+_FIRST_CALL = """
+import time, numpy as np
+t0 = time.perf_counter()
+import mtm_jax
+t = np.linspace(0, 1, {t}); demo = np.stack([np.sin(6 * t), np.cos(5 * t)], 1)
+rng = np.random.default_rng(0)
+s = demo[0] + rng.normal(0, .1, ({b}, 2)); g = demo[-1] + rng.normal(0, .1, ({b}, 2))
+lo = np.full(({t}, 2), -np.inf); lo[{t} // 3: 2 * {t} // 3] = -0.3
+r = mtm_jax.morph_batch(demo, s, g, lo, None)
+t1 = time.perf_counter()
+assert r.converged.all() and (r.iterations > 0).any()
+r = mtm_jax.morph_batch(demo, s[:{b} - 7], g[:{b} - 7], lo, None)  # a new batch size
+t2 = time.perf_counter()
+lo2 = np.full(({t} + 50, 2), -np.inf); lo2[{t} // 3: 2 * {t} // 3] = -0.3
+t3 = np.linspace(0, 1, {t} + 50); demo3 = np.stack([np.sin(6 * t3), np.cos(5 * t3)], 1)
+r = mtm_jax.morph_batch(demo3, s, g, lo2, None)  # a new T
+t4 = time.perf_counter()
+print(t1 - t0, t2 - t1, t4 - t2)
+"""
+
+
+def run_startup(args, results):
+    """Fresh processes with an empty compilation cache, alternating: one that only imports
+    JAX and starts its CPU backend, one that imports mtm_jax and solves one bounded
+    morph_batch (B = 64, T = 300), then a new batch size and a new T."""
+    import tempfile
+
+    jax_only, ours, new_b, new_t = [], [], [], []
+    code = _FIRST_CALL.format(t=300, b=64)
+    for _ in range(args.startup_runs):
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=cache, MTM_JAX_CACHE_DIR=cache)
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "import jax; jax.devices()"], check=True,
+                           env=env)
+            jax_only.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            out = subprocess.run([sys.executable, "-c", code], check=True, env=env,
+                                 capture_output=True, text=True)
+            ours.append(time.perf_counter() - t0)
+            _, b_s, t_s = (float(v) for v in out.stdout.split())
+            new_b.append(b_s)
+            new_t.append(t_s)
+    row = {"workload": "startup", "runs": args.startup_runs,
+           "jax_only_s": float(np.median(jax_only)),
+           "import_and_first_morph_batch_s": float(np.median(ours)),
+           "beyond_jax_s": float(np.median(np.subtract(ours, jax_only))),
+           "new_batch_size_s": float(np.median(new_b)), "new_t_s": float(np.median(new_t))}
+    results.append(row)
+    print(f"  startup: {row}", flush=True)
 
 
 def main():
@@ -235,63 +350,111 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--subset", type=int, default=16, help="W2 queries given to the slow baselines")
     ap.add_argument("--w3-subset", type=int, default=4, help="W3 queries given to the slow baselines")
+    ap.add_argument("--w4-subset", type=int, default=1, help="W4 queries given to the slow baselines")
     ap.add_argument("--w1-b", type=int, default=4096)
     ap.add_argument("--w2-b", type=int, default=1024)
     ap.add_argument("--w3-b", type=int, default=256)
-    ap.add_argument("--workloads", default="W1,W2,W3")
-    ap.add_argument("--solvers", default="jaxopt_lbfgsb,scipy_lbfgsb_default,scipy_lbfgsb_tight,clarabel")
+    ap.add_argument("--w4-b", type=int, default=64)
+    ap.add_argument("--workloads", default="W1,W2,W3,W4,latency,startup")
+    ap.add_argument("--backends", default="native,jax",
+                    help="which of the exact solver's backends to time (native always runs)")
+    ap.add_argument("--solvers", default="clarabel_built_per_problem,clarabel_prebuilt,"
+                                         "scipy_lbfgsb_default,scipy_lbfgsb_tight,jaxopt_lbfgsb")
+    ap.add_argument("--no-all-active", dest="all_active", action="store_false",
+                    help="keep queries whose bounds are inactive in some dimension")
     ap.add_argument("--no-bvls", dest="bvls", action="store_false")
     ap.add_argument("--no-traced", dest="traced", action="store_false",
-                    help="skip the JAX path and gradient timings")
+                    help="skip the traced (jit) and gradient timings")
+    ap.add_argument("--latency-calls", type=int, default=1000)
+    ap.add_argument("--startup-runs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if not _native.available():
+        sys.exit(f"bench_solvers: {_native.unavailable_reason()}")
     results = []
     wl = args.workloads.split(",")
+    load_start = os.getloadavg()
     if "W1" in wl:
         run_unbounded(args, results)
-    if "W2" in wl:
-        run_bounded("W2", 200, args.w2_b, args.subset, args, results)
-    if "W3" in wl:
-        run_bounded("W3", 1000, args.w3_b, args.w3_subset, args, results)
+    for name, t, b, subset in (("W2", 200, args.w2_b, args.subset),
+                               ("W3", 1000, args.w3_b, args.w3_subset),
+                               ("W4", 4000, args.w4_b, args.w4_subset)):
+        if name in wl:
+            run_bounded(name, t, b, subset, args, results)
+    if "latency" in wl:
+        run_latency(args, results)
+    if "startup" in wl:
+        run_startup(args, results)
     meta = {
         "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
         "jax": jax.__version__, "device": str(jax.devices()[0]), "python": platform.python_version(),
-        "load_avg_at_end": os.getloadavg(),
+        "load_avg_at_start": load_start, "load_avg_at_end": os.getloadavg(),
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     tmp.write_text(json.dumps({"meta": meta, "results": results}, indent=2))
     os.replace(tmp, out)
+    print(f"\nload average at start {load_start}, at end {meta['load_avg_at_end']}")
     print_table(results)
 
 
 def print_table(results):
-    print("\n| workload | solver | time / problem | exact throughput ratio | max error / demo range |")
+    us = lambda s: f"{s * 1e6:.1f} us"
+    print("\n| workload | solver | time / problem | native kernel's throughput ratio | max error / demo range |")
     print("|---|---|---|---|---|")
     for r in results:
         if r["workload"] == "W1":
-            e = r["exact"]
-            print(f"| W1 B={r['B']} T={r['T']} D={r['D']} | exact (closed form) | "
-                  f"{e['time_s']:.3f} s total | {e['ratio_to_numpy_copy']:.2f}x numpy copy "
-                  f"({r['numpy_copy_s']:.3f} s) | - |")
+            for label in ("native", "jax"):
+                if label in r:
+                    e = r[label]
+                    print(f"| W1 B={r['B']} T={r['T']} D={r['D']} | exact {label} (closed form) | "
+                          f"{e['time_s']:.3f} s total | {e['ratio_to_numpy_copy']:.2f}x numpy "
+                          f"copy ({r['numpy_copy_s']:.3f} s) | exact (J = 0) |")
             continue
-        e = r["exact"]
+        if r["workload"] == "latency":
+            for label in ("native", "jax"):
+                if label in r:
+                    e = r[label]
+                    print(f"| one bounded `morph`, T={r['T']} D={r['D']} | exact {label} | median "
+                          f"{us(e['median_s'])}, p90 {us(e['p90_s'])} | - | certified: "
+                          f"{e['certified']} |")
+            continue
+        if r["workload"] == "startup":
+            print(f"| fresh process, empty cache | import + bounded morph_batch B=64 T=300 | "
+                  f"{r['import_and_first_morph_batch_s']:.2f} s (JAX alone "
+                  f"{r['jax_only_s']:.2f} s: {r['beyond_jax_s']:+.2f} s) | new B "
+                  f"{r['new_batch_size_s'] * 1e3:.1f} ms, new T {r['new_t_s'] * 1e3:.1f} ms | - |")
+            continue
+        e = r["native"]
+        w = f"{r['workload']} T={r['T']} B={r['B']}"
         extra = f", vs BVLS {e['max_err_vs_bvls_rel']:.1e}" if "max_err_vs_bvls_rel" in e else ""
-        print(f"| {r['workload']} B={r['B']} T={r['T']} | exact | {e['time_per_problem_s']*1e6:.0f} us "
-              f"| 1 | reference (certified{extra}) |")
-        if "traced" in r:
-            tr, gr = r["traced"], r["gradient"]
-            print(f"| {r['workload']} | exact, JAX path (in the caller's jit) | "
-                  f"{tr['time_per_problem_s']*1e6:.0f} us | {tr['traced_over_host']:.2f}x the host "
-                  f"path's time | same problems |")
-            print(f"| {r['workload']} | gradient wrt all 5 inputs (forward + VJP) | "
-                  f"{gr['time_per_problem_s']*1e6:.0f} us | VJP = {gr['vjp_over_forward']:.2f}x "
-                  f"one forward | - |")
+        print(f"| {w} | **exact, native kernel**, numpy in/out ({e['threads']} threads) | "
+              f"**{us(e['time_per_problem_s'])}** ({e['ns_per_sample_per_face_solve']:.1f} ns per "
+              f"sample per face solve; {e['face_solves_mean']:.1f} face solves, max "
+              f"{e['face_solves_max']}) | 1 | reference (certified {e['converged']:.0%}{extra}) |")
+        if "traced_native" in r:
+            tr = r["traced_native"]
+            print(f"| {w} | native kernel inside the caller's `jit` | "
+                  f"{us(tr['time_per_problem_s'])} | {tr['over_native_host']:.2f}x the host "
+                  f"path's time | same |")
+            print(f"| {w} | gradient wrt all 5 inputs (native forward + JAX face VJP) | "
+                  f"{us(tr['gradient_time_per_problem_s'])} | VJP = "
+                  f"{tr['vjp_over_forward']:.2f}x one forward | - |")
+        if "jax_backend" in r:
+            j = r["jax_backend"]
+            print(f"| {w} | exact, JAX backend, numpy in/out | {us(j['time_per_problem_s'])} | "
+                  f"{j['native_speedup']:.1f}x slower | same statuses: {j['same_status']}, "
+                  f"{j['max_x_diff_rel']:.1e} |")
+        if "traced_jax" in r:
+            tr = r["traced_jax"]
+            print(f"| {w} | JAX backend inside the caller's `jit` | "
+                  f"{us(tr['time_per_problem_s'])} | {tr['over_native_host']:.1f}x slower | same |")
         for k, v in r.items():
-            if isinstance(v, dict) and k not in ("exact", "traced", "gradient"):
-                print(f"| {r['workload']} | {k} | {v['time_per_problem_s']*1e3:.2f} ms | "
-                      f"{v['throughput_ratio_exact_over_this']:.0f}x | {v['max_err_rel']:.1e} |")
+            if isinstance(v, dict) and "native_throughput_ratio" in v:
+                st = f" ({v['statuses']})" if "statuses" in v else ""
+                print(f"| {w} | {k}{st} | {v['time_per_problem_s'] * 1e3:.2f} ms | "
+                      f"**{v['native_throughput_ratio']:.0f}x** | {v['max_err_rel']:.1e} |")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ zero second difference in ``c`` and vanish past the goal (``r_{T-1} = 0``), so
 ``r_c = alpha (T - 1 - c)`` for ``c = t_s + 1 .. T - 2``. Integrating twice from the pinned
 ``y_{t_s}``, ``y_{t_s + 1}`` gives ``y``, linear in ``alpha``; the new goal fixes ``alpha``.
 That is O(T) per query and dimension. With bounds (or where the closed form leaves them)
-the exact solver solves the same problem with the pins as ``lower == upper``.
+the exact solver solves the same problem with the pins as ``lower == upper``; the native
+kernel does that in every case (one spline face where no bound is touched: one pass, no XLA
+program), the JAX backend takes the closed form first.
 
 Re-timing (section 3.2, Algorithm 4 lines 8-18): after a perturbation at sample ``t`` the
 time step becomes ``dt <- dt * dist_new / dist_old`` (line 18) with
@@ -46,6 +48,7 @@ from mtm_jax.avoid._rounds import check_options, check_pinned
 from mtm_jax.morph import morph_batch
 from mtm_jax.obstacles import check_spheres
 from mtm_jax.results import AvoidResult, MorphResult, Status
+from mtm_jax.solvers import resolve_solver
 
 
 class Retimed(NamedTuple):
@@ -115,41 +118,57 @@ def _check_switch(t_switch, b: int, t: int, last: int | None = None,
     return ts.astype(np.int32)
 
 
-def _kept_problem(demos, executed, t_switch, new_goals, lower, upper):
-    """Checked inputs of a re-plan and its bounds with the kept samples pinned."""
+def _kept_problem(demos, executed, t_switch, new_goals, lower, upper, values=True):
+    """Checked inputs of a re-plan and its bounds with the kept samples pinned. With
+    ``values=False`` only shapes and ``t_switch`` are checked (the native kernel checks the
+    values, and :func:`replan_batch` repeats this with ``values=True`` for the message)."""
     executed = v.as_float64("executed", executed)
     if executed.ndim != 3:
         raise ValueError(f"executed: expected (B, T, D), got shape {executed.shape}")
     b, t, d = executed.shape
     if t < 4:
         raise ValueError(f"executed: need T >= 4 samples to re-plan, got shape {executed.shape}")
-    v.require_finite("executed", executed)
-    demos = v.demos_for(demos, b, t, d)
     goals = v.as_float64("new_goals", new_goals)
     if goals.shape != (b, d):
         raise ValueError(f"new_goals: expected ({b}, {d}), got shape {goals.shape}")
-    v.require_finite("new_goals", goals)
+    if values:
+        v.require_finite("executed", executed)
+        demos = v.demos_for(demos, b, t, d)
+        v.require_finite("new_goals", goals)
+    else:
+        demos = v.as_float64("demos", demos)
+        if demos.shape not in ((t, d), (b, t, d)):
+            raise ValueError(f"demos: expected (B, T, D) = {(b, t, d)} or one (T, D) = "
+                             f"{(t, d)}, got shape {demos.shape}")
     ts = _check_switch(t_switch, b, t)
     demos_b = np.broadcast_to(demos, (b, t, d))
     shape = (b, t, d)
-    lo = np.full(shape, -np.inf)
-    hi = np.full(shape, np.inf)
-    if lower is not None:
-        lo = np.array(v.broadcast_bound("lower", lower, shape))
-    if upper is not None:
-        hi = np.array(v.broadcast_bound("upper", upper, shape))
+    bounds = []
+    for name, bound, fill in (("lower", lower, -np.inf), ("upper", upper, np.inf)):
+        if bound is None:
+            bounds.append(np.full(shape, fill))
+        elif values:
+            bounds.append(np.array(v.broadcast_bound(name, bound, shape)))
+        else:
+            arr = v.as_float64(name, bound)
+            try:
+                bounds.append(np.array(np.broadcast_to(arr, shape)))
+            except ValueError:
+                raise ValueError(f"{name}: shape {arr.shape} does not broadcast to (B, T, D) = "
+                                 f"{shape}; give a scalar, (D,), (T, D) or (B, T, D)") from None
+    lo, hi = bounds
     kept = np.arange(t)[None, :, None] <= ts[:, None, None] + 1
-    lo = np.where(kept, executed, lo)
-    hi = np.where(kept, executed, hi)
-    outside = (goals < lo[:, -1]) | (goals > hi[:, -1])
-    if outside.any():
-        q, j = v.first_index(outside)
-        raise ValueError(f"new_goals[{q}, {j}] = {goals[q, j]} is outside its bounds at the "
-                         f"last sample: [{lo[q, -1, j]}, {hi[q, -1, j]}]")
+    np.copyto(lo, executed, where=kept)
+    np.copyto(hi, executed, where=kept)
+    if values:
+        outside = (goals < lo[:, -1]) | (goals > hi[:, -1])
+        if outside.any():
+            q, j = v.first_index(outside)
+            raise ValueError(f"new_goals[{q}, {j}] = {goals[q, j]} is outside its bounds at "
+                             f"the last sample: [{lo[q, -1, j]}, {hi[q, -1, j]}]")
     return demos_b, executed, ts, goals, lo, hi
 
 
-@v.numpy_boundary
 def replan_batch(demos, executed, t_switch, new_goals, lower=None, upper=None, *,
                  solver="exact") -> MorphResult:
     """Re-plan after the goal moved at sample ``t_switch`` (Algorithm 3, continuous).
@@ -177,8 +196,26 @@ def replan_batch(demos, executed, t_switch, new_goals, lower=None, upper=None, *
         ValueError / TypeError naming the argument: shapes, non-finite values, a
         ``t_switch`` out of range, a new goal outside its bounds.
     """
-    demos_b, executed, ts, goals, lo, hi = _kept_problem(demos, executed, t_switch,
-                                                         new_goals, lower, upper)
+    solver = resolve_solver(solver)
+    if solver.native():
+        # The kernel solves the pinned problem, bounded or not, in one call (its face: one
+        # spline from the kept samples to the goal where no bound is touched), and checks
+        # the values; the checks that name the argument run where it found a bad one.
+        demos_b, executed_f, _, goals, lo, hi = _kept_problem(
+            demos, executed, t_switch, new_goals, lower, upper, values=False)
+        try:
+            return morph_batch(demos_b, executed_f[:, 0], goals, lo, hi, solver=solver)
+        except ValueError:
+            _kept_problem(demos, executed, t_switch, new_goals, lower, upper)
+            raise
+    return _replan_closed_form(*_kept_problem(demos, executed, t_switch, new_goals, lower,
+                                              upper), solver)
+
+
+@v.numpy_boundary
+def _replan_closed_form(demos_b, executed, ts, goals, lo, hi, solver) -> MorphResult:
+    """The JAX backend's re-plan: the closed form, or the bounded solve where it leaves the
+    bounds."""
     b, t, d = executed.shape
     x = np.asarray(_closed_form(demos_b, executed, jnp.asarray(ts), goals))
     cost, viol = (np.asarray(a) for a in _cost_and_violation(demos_b, x, lo, hi))

@@ -20,6 +20,7 @@ chooses; :func:`available` / :func:`unavailable_reason` say whether the kernel c
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 
@@ -37,6 +38,7 @@ _METHODS = {"auto": 0, "active_set": 1, "interior_point": 2}
 _TARGETS = {np.dtype(np.float64): "mtm_morph_f64", np.dtype(np.float32): "mtm_morph_f32"}
 
 _state: dict = {}
+_FLOAT64 = np.dtype(np.float64)
 
 
 def _load() -> str | None:
@@ -119,6 +121,7 @@ def _threads() -> int:
     return _state["threads"]
 
 
+@functools.lru_cache(maxsize=64)
 def _options(solver, dtype) -> tuple:
     small, large = magnitude_limits(dtype)
     return (_METHODS[solver.method], solver.max_steps, solver.careful_after,
@@ -146,7 +149,7 @@ def solve(demos, starts, goals, lower, upper, solver) -> tuple:
     status, iterations = np.empty((b, d), np.int32), np.empty((b, d), np.int32)
     c = np.ascontiguousarray
     _kernel.solve(c(demos), c(starts), c(goals), c(lower), c(upper), x, cost, status, kkt,
-                  iterations, violation, *_options(solver, np.float64), _threads())
+                  iterations, violation, *_options(solver, _FLOAT64), _threads())
     return x, cost, status, kkt, iterations, violation
 
 
