@@ -15,18 +15,14 @@ if TYPE_CHECKING:
 
 def lasa_queries(cfg: AdaptConfig, rng: np.random.Generator):
     """``(demos, dts, starts, goals, shape_index)``: ``count`` queries per shape."""
-    from mtm_jax.data import load_lasa
-
     demos, dts = [], []
     for shape in cfg.data.shapes:
-        data = load_lasa(shape, resample=cfg.data.resample)
+        data = cfg.data.lasa(shape)
         demos.append(data.positions[cfg.data.demo])
         dts.append(data.times[cfg.data.demo, 1] - data.times[cfg.data.demo, 0])
     reps = np.repeat(np.arange(len(cfg.data.shapes)), cfg.queries.count)
     demos = np.stack(demos)[reps]
-    b = len(reps)
-    starts = demos[:, 0] + rng.uniform(-cfg.queries.start_offset, cfg.queries.start_offset, (b, 2))
-    goals = demos[:, -1] + rng.uniform(-cfg.queries.goal_offset, cfg.queries.goal_offset, (b, 2))
+    starts, goals = cfg.queries.draw(rng, demos[:, 0], demos[:, -1])
     return demos, np.asarray(dts)[reps], starts, goals, reps
 
 

@@ -8,7 +8,18 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_validator
 
-from mtm_jax.tools.config import Float, Floats, Int, LasaShapes, Model, Str, fail, variants
+from mtm_jax.tools.config import (
+    Float,
+    Floats,
+    Int,
+    LasaData,
+    Model,
+    OutputDir,
+    QueryBox,
+    Str,
+    fail,
+    variants,
+)
 from mtm_jax.tools.config._base import show
 from mtm_jax.tools.store import canonical_hash
 
@@ -38,15 +49,13 @@ def _pair(kind, lo, hi=None):
         {"type": "array", "items": item, "minItems": 2, "maxItems": 2})]
 
 
-class Data(Model):
-    shapes: LasaShapes("'all' or a list of LASA shape names") = Field("all", validate_default=True)
+class Data(LasaData):
     demo: Int(ge=0, le=6, description="which of the 7 demos of each shape") = 0
     resample: Int(ge=8, description="samples per demo") = 200
 
 
-class Queries(Model):
+class Queries(QueryBox):
     count: Int(ge=1, description="new start/goal pairs per shape")
-    seed: Int(ge=0) = 0
     start_offset: Float(ge=0.0, description="mm: half-width of the new start's box") = 5.0
     goal_offset: Float(ge=0.0, description="mm: half-width of the new goal's box") = 3.0
 
@@ -55,16 +64,12 @@ class Figures(Model):
     shapes: Int(ge=0, description="panels: the first query of the first k shapes; 0: none") = 6
 
 
-class Output(Model):
-    dir: Optional[Str] = None
-
-
 class _Common(Model):
     name: Optional[Str] = None
     data: Data = Field(default_factory=Data)
     queries: Queries
     figures: Figures = Field(default_factory=Figures)
-    output: Output = Field(default_factory=Output)
+    output: OutputDir = Field(default_factory=OutputDir)
 
     _file: str = PrivateAttr("")
 
@@ -78,7 +83,7 @@ class _Common(Model):
 
     @property
     def out_dir(self) -> str:
-        return self.output.dir or f"results/{self.title}"
+        return self.output.folder(self.title)
 
     def settings(self) -> dict:
         """What changes the results (not the name, the figures or the output folder)."""

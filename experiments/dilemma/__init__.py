@@ -76,7 +76,7 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
     """
     t0 = time.perf_counter()
     cfg = load_config(config_path)
-    out = Path(out_dir if out_dir is not None else cfg.output.dir)
+    out = Path(out_dir if out_dir is not None else cfg.output.folder(cfg.name or "dilemma"))
     store, numbers = open_experiment(out, kind="dilemma", settings=cfg.settings(),
                                      config_file=config_path, sources=[_compute.__file__])
     floats = _metric_columns()

@@ -47,9 +47,7 @@ class ShapeQueries:
     """The demos of one shape and the queries drawn for them (``n = demos * count``)."""
 
     def __init__(self, cfg: DilemmaConfig, shape: str):
-        from mtm_jax.data import load_lasa
-
-        data = load_lasa(shape, resample=cfg.data.resample)
+        data = cfg.data.lasa(shape)
         if data.positions.shape[0] < cfg.data.demos:
             raise ValueError(
                 f"{shape}: has {data.positions.shape[0]} demos, the config asks for {cfg.data.demos}"
@@ -66,12 +64,11 @@ class ShapeQueries:
         from mtm_jax.data import lasa_shapes
 
         rng = np.random.default_rng([cfg.queries.seed, lasa_shapes().index(shape)])
-        n_d, d = self.demos.shape[0], self.demos.shape[2]
+        n_d = self.demos.shape[0]
         self.demo_index = np.repeat(np.arange(n_d), cfg.queries.count)
         self.query_index = np.tile(np.arange(cfg.queries.count), n_d)
-        box = lambda half: rng.uniform(-half, half, size=(n_d * cfg.queries.count, d))
-        self.starts = self.demos[self.demo_index, 0] + box(cfg.queries.start_offset)
-        self.goals = self.demos[self.demo_index, -1] + box(cfg.queries.goal_offset)
+        self.starts, self.goals = cfg.queries.draw(rng, self.demos[self.demo_index, 0],
+                                                   self.demos[self.demo_index, -1])
 
 
 def _dmp_fits(cfg: DilemmaConfig, sq: ShapeQueries, scaling: str, alpha_s: float):

@@ -6,7 +6,18 @@ from typing import Annotated, Optional
 
 from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_validator
 
-from mtm_jax.tools.config import Choice, Float, Int, LasaShapes, Model, Str, fail
+from mtm_jax.tools.config import (
+    Choice,
+    Float,
+    Int,
+    LasaData,
+    LasaShapes,
+    Model,
+    OutputDir,
+    QueryBox,
+    Str,
+    fail,
+)
 from mtm_jax.tools.config._base import show
 from mtm_jax.tools.store import canonical_hash
 
@@ -50,15 +61,13 @@ Scalings = Annotated[tuple[str, ...], WrapValidator(_scalings), WithJsonSchema(
                {"type": "array", "items": {"enum": list(SCALINGS)}, "minItems": 1}]})]
 
 
-class Data(Model):
+class Data(LasaData):
     shapes: LasaShapes("'all' or a list of LASA shape names")
     demos: Int(ge=1, le=7, description="the first k demos of each shape") = 7
     resample: Int(ge=10, description="samples per demo") = 100
 
 
-class Queries(Model):
-    count: Int(ge=1, description="new start/goal pairs per demo")
-    seed: Int(ge=0) = 0
+class Queries(QueryBox):
     start_offset: Float(ge=0.0, description="mm: half-width of the new start's box") = 15.0
     goal_offset: Float(ge=0.0, description="mm: half-width of the new goal's box") = 10.0
 
@@ -81,10 +90,6 @@ class Plots(Model):
     pareto_metric: Choice("frechet", "dtw", "area", "sea") = "frechet"
 
 
-class Output(Model):
-    dir: Str = "results/dilemma"
-
-
 class DilemmaConfig(Model):
     """A dilemma configuration file (``mtm dilemma CONFIG``)."""
 
@@ -94,7 +99,7 @@ class DilemmaConfig(Model):
     dmp: Dmp
     lte: Lte
     plots: Plots = Field(default_factory=Plots)
-    output: Output = Field(default_factory=Output)
+    output: OutputDir = Field(default_factory=OutputDir)
 
     _file: str = PrivateAttr("")
 

@@ -6,12 +6,11 @@ from typing import Optional
 
 from pydantic import Field, PrivateAttr
 
-from mtm_jax.tools.config import Float, Int, LasaShapes, Model, Str
+from mtm_jax.tools.config import Float, Int, LasaData, Model, OutputDir, Str
 from mtm_jax.tools.store import canonical_hash
 
 
-class Data(Model):
-    shapes: LasaShapes("'all' or a list of LASA shape names") = Field("all", validate_default=True)
+class Data(LasaData):
     resample: Int(ge=8, description="samples per demo") = 200
 
 
@@ -21,21 +20,17 @@ class Fit(Model):
     shapes_per_part: Int(ge=1, description="shapes fitted in one batch (one resumable part)") = 6
 
 
-class Output(Model):
-    dir: Optional[Str] = None
-
-
 class TemplateConfig(Model):
     name: Optional[Str] = None
     data: Data = Field(default_factory=Data)
     fit: Fit = Field(default_factory=Fit)
-    output: Output = Field(default_factory=Output)
+    output: OutputDir = Field(default_factory=OutputDir)
 
     _file: str = PrivateAttr("")
 
     @property
     def out_dir(self) -> str:
-        return self.output.dir or f"results/{self.name or 'template_fit'}"
+        return self.output.folder(self.name or "template_fit")
 
     def settings(self) -> dict:
         """What changes the results (not the name or the output folder)."""

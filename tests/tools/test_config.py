@@ -293,3 +293,16 @@ def test_swept_values_thaw_to_the_yaml_they_came_from():
 
     for value in ([[0.0, 1.5], [2.0, 3.0]], {"kind": "band", "width": [1.0, 2.0]}, [{"a": 1}], 0.7):
         assert thaw(_freeze(value)) == value
+
+
+def test_yaml_numbers_with_an_exponent_are_numbers(tmp_path):
+    """Issue #18, item 7: PyYAML (YAML 1.1) reads 1e-3 as a string; configs read it as YAML
+    1.2 does, and strings stay strings."""
+    doc = load_yaml(write(tmp_path, "a: 1e-3\nb: 1e300\nc: 1.0e8\nd: -2E+5\ne: .5e1\n"
+                                    "f: '1e-3'\ng: 1e\nh: 7\n"))
+    assert doc == {"a": 0.001, "b": 1e300, "c": 1e8, "d": -2e5, "e": 5.0, "f": "1e-3",
+                   "g": "1e", "h": 7}
+    assert type(doc["h"]) is int
+    text = yaml.safe_dump(with_({}, drop=("bounds",)), sort_keys=False)
+    cfg = load_config(write(tmp_path, text + "bounds: {kind: band, relative_width: 1e-3}\n"))
+    assert cfg.runs[0].bounds.relative_width == 0.001

@@ -50,10 +50,11 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
 
 
 def band(demo, start, goal, rel):
-    """The band of the config schema, written out: line +- rel * max |demo - chord|."""
-    s = np.linspace(0.0, 1.0, demo.shape[0])[:, None]
-    line = start + s * (goal - start)
-    chord = demo[0] + s * (demo[-1] - demo[0])
+    """The band of the config schema, written out: line +- rel * max |demo - chord|, the
+    lines written (1 - s) a + s b (exactly a and b at their ends)."""
+    s = np.arange(demo.shape[0])[:, None] / (demo.shape[0] - 1)
+    line = (1 - s) * start + s * goal
+    chord = (1 - s) * demo[0] + s * demo[-1]
     w = rel * np.abs(demo - chord).max(axis=0)
     return line - w, line + w
 
@@ -163,7 +164,8 @@ def test_output_folder_guards(finished, tmp_path):
 
 def test_infeasible_queries_are_a_config_error_before_any_output(tmp_path):
     cfg = tiny(tmp_path, bounds={"kind": "box", "upper": [0.0, 100.0]})
-    with pytest.raises(ConfigError, match=r"bounds: expected bounds that contain every query's start; shape Sshape demo 0 query 0: start\[0\] = 3\d\.\d+ is outside \[-inf, 0\] at sample 0"):
+    # Angle's demo 0 ends at x = 0: its goal query 1 (x = 0.51) is the first one outside
+    with pytest.raises(ConfigError, match=r"bounds: expected bounds that contain every query's goal; shape Angle demo 0 query 1: goal\[0\] = 0.5\d+ is outside \[-inf, 0\] at sample 59"):
         run_sweep(cfg, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 
@@ -383,3 +385,28 @@ def test_waiting_for_other_processes_ends_when_they_stall():
         wait_for_chunks(chunks, 2, SimpleNamespace(update=done.append), lambda m: None,
                         poll_s=0.01, stall_s=0.05)
     assert done == [10]  # chunk 1 arrived and was counted
+
+
+@pytest.mark.parametrize("bounds", [{"kind": "band", "relative_width": 0.5},
+                                    {"kind": "band", "relative_width": 0.0},
+                                    {"kind": "band", "width": 0}])
+def test_a_band_contains_its_start_and_goal_exactly(tmp_path, bounds):
+    """Issue #19, item 1: a helix whose z is straight (zero chord deviation, a zero-width
+    band on z) and bands of width 0: every start and goal is inside its own band, bit for
+    bit, so morph_batch accepts the queries."""
+    s = np.linspace(0.0, 1.0, 40)
+    np.save(tmp_path / "helix.npy", np.column_stack([np.cos(7 * s), np.sin(7 * s), 0.3 + 1.9 * s]))
+    cfg = load_config(tiny(tmp_path, dataset={"source": "files", "files": ["helix.npy"]},
+                           queries={"kind": "random", "count": 50, "seed": 3, "start_offset": 0.37,
+                                    "goal_offset": 0.29}, bounds=bounds))
+    qs = build_queries(cfg.runs[0], cfg.file)
+    demos = np.repeat(qs.demos[0], 50, axis=0)
+    starts, goals = qs.starts[0, 0], qs.goals[0, 0]
+    lo, hi = build_bounds(cfg.runs[0], demos, starts, goals, cfg.file)
+    for k, pts in ((0, starts), (-1, goals)):
+        assert np.all(lo[:, k] <= pts) and np.all(pts <= hi[:, k])
+    assert np.all(lo <= hi)
+    res = mtm_jax.morph_batch(demos, starts, goals, lo, hi)  # raised ValueError before
+    assert res.converged.all()
+    np.testing.assert_array_equal(res.x[:, 0], starts)
+    np.testing.assert_array_equal(res.x[:, -1], goals)

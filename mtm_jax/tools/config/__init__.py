@@ -1,6 +1,14 @@
-"""Configurations as pydantic v2 models (:mod:`._base`: the building blocks and the error
-translation; :mod:`.sweep`: the sweep's schema; :mod:`.solver`: solver options from the
-solver classes). Experiments define their own models from the same blocks."""
+"""Configurations as pydantic v2 models.
+
+- :mod:`._base`: the building blocks (field types, :class:`Model`, :func:`variants`) and the
+  error translation (:class:`ConfigError`, :class:`Where`);
+- :mod:`.dataset`, :mod:`.queries`, :mod:`.bounds`: the blocks that describe demos, new
+  starts and goals, and bounds; each model builds what it describes (``load``, ``draw``,
+  ``build``), and the experiments share :class:`LasaData` and :class:`QueryBox`;
+- :mod:`.sweep`: the sweep's file, its ``sweep:`` expansion and its runs;
+- :mod:`.solver`: solver options from the solver classes;
+- :mod:`.commands`: which model each ``mtm`` command reads (``mtm schema COMMAND``).
+"""
 
 from mtm_jax.tools.config._base import (
     Bool,
@@ -12,27 +20,30 @@ from mtm_jax.tools.config._base import (
     LasaShapes,
     Model,
     Str,
+    Where,
     fail,
     load_model,
     load_yaml,
+    per_dim,
     validate,
     variants,
 )
-from mtm_jax.tools.config.sweep import (
+from mtm_jax.tools.config.bounds import (
     BandBounds,
     BoxBounds,
-    ExplicitQueries,
-    FigureSpec,
-    FileDataset,
-    GridQueries,
-    LasaDataset,
     NoBounds,
-    OutputSpec,
-    RandomQueries,
-    RunSpec,
     Segment,
     SegmentBounds,
-    SineDataset,
+    check_endpoints,
+    chord_deviation,
+)
+from mtm_jax.tools.config.dataset import Demos, FileDataset, LasaData, LasaDataset, SineDataset
+from mtm_jax.tools.config.queries import ExplicitQueries, GridQueries, QueryBox, RandomQueries
+from mtm_jax.tools.config.sweep import (
+    FigureSpec,
+    OutputDir,
+    OutputSpec,
+    RunSpec,
     SweepConfig,
     SweepFile,
     json_schema,
@@ -45,6 +56,7 @@ __all__ = [
     "BoxBounds",
     "Choice",
     "ConfigError",
+    "Demos",
     "ExplicitQueries",
     "FigureSpec",
     "FileDataset",
@@ -52,11 +64,14 @@ __all__ = [
     "Floats",
     "GridQueries",
     "Int",
+    "LasaData",
     "LasaDataset",
     "LasaShapes",
     "Model",
     "NoBounds",
+    "OutputDir",
     "OutputSpec",
+    "QueryBox",
     "RandomQueries",
     "RunSpec",
     "Segment",
@@ -65,11 +80,15 @@ __all__ = [
     "Str",
     "SweepConfig",
     "SweepFile",
+    "Where",
+    "check_endpoints",
+    "chord_deviation",
     "fail",
     "json_schema",
     "load_config",
     "load_model",
     "load_yaml",
+    "per_dim",
     "validate",
     "variants",
 ]

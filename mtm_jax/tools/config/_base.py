@@ -24,8 +24,11 @@ with; ``mtm schema`` prints the sweep's.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+import functools
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -56,6 +59,41 @@ class ConfigError(ValueError):
         self.file, self.key, self.expected = str(file), key, expected
         where = f"{self.file}: {key}" if key else self.file
         super().__init__(f"{where}: {expected}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Where:
+    """A key path in a configuration file, for the mistakes that only the data reveals
+    after validation (a list of per-dimension values whose length the demos decide, a
+    segment that holds no sample at this T): ``Where(file, "bounds").at("width").error(
+    "expected ...")`` is the :class:`ConfigError` ``file: bounds.width: expected ...``."""
+
+    file: str
+    key: str = ""
+
+    def at(self, *parts: str | int) -> "Where":
+        """The key path below this one (keys and list indices)."""
+        key = self.key
+        for p in parts:
+            key += f"[{p}]" if isinstance(p, int) else (f".{p}" if key else str(p))
+        return Where(self.file, key)
+
+    def error(self, expected: str) -> ConfigError:
+        return ConfigError(self.file, self.key, expected)
+
+
+def per_dim(value, dim: int, where: Where):
+    """A config value that is a number or one number per dimension, as a ``(dim,)`` float64
+    array (``ConfigError`` at ``where`` if a list does not have ``dim`` numbers)."""
+    import numpy as np
+
+    arr = np.atleast_1d(np.asarray(value, dtype=np.float64))
+    if arr.size == 1:
+        return np.full(dim, arr[0])
+    if arr.size != dim:
+        raise where.error(f"expected a number or a list of {dim} numbers (D = {dim}), got "
+                          f"{list(value)}")
+    return arr
 
 
 def show(value: Any) -> str:
@@ -275,8 +313,24 @@ def LasaShapes(description: str | None = None):
 
 # --------------------------------------------------------------------------- loading
 
+@functools.lru_cache(maxsize=None)
+def _loader():
+    """``yaml.SafeLoader`` that reads numbers as YAML 1.2 does: PyYAML follows YAML 1.1,
+    where a float needs a dot (``1.0e-3``), so ``1e-3``, ``1e300`` and ``-2E+5`` would be
+    strings. The extra resolver is tried after the standard ones, on this subclass only."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    exponent = re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$""")
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", exponent, list("-+.0123456789"))
+    return Loader
+
+
 def load_yaml(path) -> dict:
-    """Read a YAML file (``yaml.safe_load``); its top level must be a mapping.
+    """Read a YAML file (``yaml.safe_load``, with YAML 1.2 numbers: ``1e-3`` is a float);
+    its top level must be a mapping.
 
     Raises:
         ConfigError: no such file, a directory, unreadable or invalid YAML, an empty file,
@@ -290,7 +344,7 @@ def load_yaml(path) -> dict:
     if not path.is_file():
         raise ConfigError(str(path), "", "expected a YAML file, got a directory")
     try:
-        value = yaml.safe_load(path.read_text(encoding="utf-8"))
+        value = yaml.load(path.read_text(encoding="utf-8"), Loader=_loader())  # noqa: S506
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(str(path), "", f"cannot read the file ({exc})") from None
     except yaml.YAMLError as exc:
@@ -442,10 +496,12 @@ __all__ = [
     "LasaShapes",
     "Model",
     "Str",
+    "Where",
     "fail",
     "key_path",
     "load_model",
     "load_yaml",
+    "per_dim",
     "show",
     "suggest",
     "validate",

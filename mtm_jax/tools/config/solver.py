@@ -16,11 +16,23 @@ import functools
 import re
 import types
 import typing
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import Field, create_model, model_validator
+from pydantic import Field, WrapValidator, create_model, model_validator
 
-from mtm_jax.tools.config._base import Bool, Choice, Float, Int, Model, Str, fail, variants
+from mtm_jax.tools.config._base import (
+    Bool,
+    Choice,
+    ConfigError,
+    Float,
+    Int,
+    Model,
+    Str,
+    fail,
+    show,
+    validate,
+    variants,
+)
 
 
 def solver_classes() -> dict[str, type]:
@@ -118,11 +130,16 @@ def solver_spec_type():
     return variants("name", *members)
 
 
-def default_solver():
-    """``solver: {name: exact}``."""
+@functools.lru_cache(maxsize=None)
+def _adapter():
     from pydantic import TypeAdapter
 
-    return TypeAdapter(solver_spec_type()).validate_python({"name": "exact"})
+    return TypeAdapter(solver_spec_type())
+
+
+def default_solver():
+    """``solver: {name: exact}``."""
+    return _adapter().validate_python({"name": "exact"})
 
 
 def with_default_name(doc):
@@ -132,4 +149,35 @@ def with_default_name(doc):
     return doc
 
 
-__all__ = ["default_solver", "solver_classes", "solver_spec_type", "with_default_name"]
+def _mapping(v, handler):
+    if v is not None and not isinstance(v, dict):
+        raise fail(f"expected a mapping with keys name, options, got {show(v)}")
+    return v
+
+
+# The ``solver:`` block before its options are checked: a mapping (or absent). Checking the
+# options needs the solver classes, hence JAX; :func:`validate_solver` does that after the
+# rest of a configuration validated, so that a mistake elsewhere is reported without
+# importing JAX.
+SolverBlock = Annotated[Optional[dict], WrapValidator(_mapping), Field(description=(
+    "name (exact, lbfgsb, scipy) and options (the solver class's fields)"))]
+
+
+def validate_solver(doc, file: str, key: str = "solver", suffix: str = ""):
+    """The ``solver:`` block ``doc`` (None: the default) as a solver spec (its ``build()``
+    makes the instance).
+
+    Raises:
+        ConfigError: at ``key`` (e.g. ``solver.options.metod: unknown key ...``).
+    """
+    if doc is None:
+        return default_solver()
+    try:
+        return validate(_adapter(), with_default_name(doc), file, suffix=suffix)
+    except ConfigError as exc:
+        raise ConfigError(exc.file, key + (("." + exc.key) if exc.key else ""),
+                          exc.expected) from None
+
+
+__all__ = ["SolverBlock", "default_solver", "solver_classes", "solver_spec_type",
+           "validate_solver", "with_default_name"]

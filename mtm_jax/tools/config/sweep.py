@@ -53,286 +53,47 @@ import copy
 import dataclasses
 import itertools
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Optional
 
-from pydantic import Field, ValidationInfo, WithJsonSchema, field_validator, model_validator
+from pydantic import Field, field_validator
 
 from mtm_jax.tools.config._base import (
     Bool,
     Choice,
     ConfigError,
-    Float,
-    Floats,
     Int,
-    LasaShapes,
     Model,
     Str,
     fail,
     load_yaml,
     show,
     validate,
-    variants,
 )
-from mtm_jax.tools.config.solver import default_solver, solver_spec_type, with_default_name
+from mtm_jax.tools.config.bounds import Bounds, NoBounds
+from mtm_jax.tools.config.dataset import Dataset
+from mtm_jax.tools.config.queries import Queries
+from mtm_jax.tools.config.solver import SolverBlock, default_solver, solver_spec_type, validate_solver
 from mtm_jax.tools.store import canonical_hash
 
-Offset = Floats(ge=0.0, description="half-width of a uniform box: a number or one per dimension")
-BoundValue = Optional[Floats(description="a number, one per dimension, or null (unbounded)")]
+# --------------------------------------------------------------------------- outputs
 
+class OutputDir(Model):
+    """``output: {dir: ...}`` of a command whose outputs have no other settings (the
+    experiments); ``dir`` null: a folder under ``results/`` named by the command."""
 
-# --------------------------------------------------------------------------- dataset
+    dir: Optional[Str] = None
 
-class LasaDataset(Model):
-    """LASA handwriting shapes (30 shapes x 7 demos x 1000 samples, 2-D, mm)."""
-
-    source: Literal["lasa"] = "lasa"
-    shapes: LasaShapes("'all' or a list of LASA shape names (see `mtm datasets`)") = Field(
-        "all", validate_default=True)
-    demos: Annotated[tuple[int, ...], Field(description="'all' or a list of demo indices 0-6"),
-                     WithJsonSchema({"anyOf": [{"const": "all"}, {
-                         "type": "array", "items": {"type": "integer", "minimum": 0, "maximum": 6},
-                         "minItems": 1, "uniqueItems": True}]})] = Field("all", validate_default=True)
-    resample: Optional[Int(ge=3, description="samples per demo (null: as recorded)")] = None
-
-    @field_validator("demos", mode="before")
-    @classmethod
-    def _demos(cls, v):
-        if v == "all":
-            return tuple(range(7))
-        if not isinstance(v, (list, tuple)) or not v:
-            raise fail(f"expected 'all' or a list of demo indices 0-6, got {show(v)}")
-        for i, d in enumerate(v):
-            if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= 6:
-                raise fail(f"expected an integer in [0, 6], got {show(d)}", i)
-        if len(set(v)) != len(v):
-            raise fail(f"expected each demo index once, got {show(v)}")
-        return tuple(v)
-
-    @property
-    def unit(self) -> str:
-        return "mm"
-
-
-class FileDataset(Model):
-    """Your own demos: one ``(T, D)`` array per ``.npy``, ``.npz`` or ``.csv`` file."""
-
-    source: Literal["files"] = "files"
-    files: Annotated[tuple[str, ...], Field(min_length=1, description=(
-        "demo files, relative to the configuration file"))]
-    resample: Optional[Int(ge=3, description="resample every demo to T samples")] = None
-
-    @field_validator("files", mode="before")
-    @classmethod
-    def _files(cls, v, info: ValidationInfo):
-        if not isinstance(v, (list, tuple)) or not v:
-            raise fail(f"expected a list of at least 1 item(s), got {show(v)}")
-        base = Path((info.context or {}).get("base_dir", "."))
-        paths = []
-        for i, rel in enumerate(v):
-            if not isinstance(rel, str):
-                raise fail(f"expected a string, got {show(rel)}", i)
-            full = (base / rel).resolve()
-            if not full.is_file():
-                raise fail(f"expected an existing demo file (looked for {full}), got {show(rel)}", i)
-            if full.suffix.lower() not in (".npy", ".npz", ".csv"):
-                raise fail(f"expected a .npy, .npz or .csv file, got {show(rel)}", i)
-            paths.append(str(full))
-        return tuple(paths)
-
-    @property
-    def unit(self) -> str:
-        return ""
-
-
-class SineDataset(Model):
-    """The paper's Fig. 2 demo: ``amplitude * sin(2 pi periods s)``, ``s`` in [0, 1]."""
-
-    source: Literal["sine"] = "sine"
-    samples: Int(ge=3, description="T")
-    periods: Float(ge=0.0) = 1.0
-    amplitude: Float() = 1.0
-
-    @property
-    def unit(self) -> str:
-        return ""
-
-
-Dataset = variants("source", LasaDataset, FileDataset, SineDataset)
-
-
-# --------------------------------------------------------------------------- queries
-
-class RandomQueries(Model):
-    """``count`` queries per demo; start/goal uniform within ``+-offset`` of the demo's."""
-
-    kind: Literal["random"] = "random"
-    count: Int(ge=1, description="queries per demo")
-    seed: Int(ge=0)
-    start_offset: Offset
-    goal_offset: Offset
-
-
-class GridQueries(Model):
-    """Every combination of a start-offset grid and a goal-offset grid (``points`` per
-    axis in ``[-offset, offset]``; one point, the centre, where ``points`` is 1 or the offset
-    is 0)."""
-
-    kind: Literal["grid"] = "grid"
-    points: Int(ge=1, description="grid points per axis")
-    start_offset: Offset
-    goal_offset: Offset
-
-
-def _point(v, i):
-    """One point: a number or a list of numbers, as a tuple."""
-    if isinstance(v, (list, tuple)):
-        if not v:
-            raise fail(f"expected a list of at least 1 item(s), got {show(v)}", i)
-        out = []
-        for j, item in enumerate(v):
-            if isinstance(item, bool) or not isinstance(item, (int, float)) or item != item \
-                    or item in (float("inf"), float("-inf")):
-                raise fail(f"expected a finite number, got {show(item)}", i, j)
-            out.append(float(item))
-        return tuple(out)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise fail(f"expected a finite number or a list of numbers, got {show(v)}", i)
-    return (float(v),)
-
-
-Points = Annotated[tuple[tuple[float, ...], ...], Field(min_length=1)]
-
-
-class ExplicitQueries(Model):
-    """Absolute ``starts`` and ``goals`` (lists of points), the same for every demo."""
-
-    kind: Literal["explicit"] = "explicit"
-    starts: Points
-    goals: Points
-
-    @field_validator("starts", "goals", mode="before")
-    @classmethod
-    def _points(cls, v):
-        if not isinstance(v, (list, tuple)) or not v:
-            raise fail(f"expected a list of at least 1 item(s), got {show(v)}")
-        return tuple(_point(p, i) for i, p in enumerate(v))
-
-    @model_validator(mode="after")
-    def _same_dimension(self):
-        if len(self.goals) != len(self.starts):
-            raise fail(f"expected as many goals as starts ({len(self.starts)})", "goals")
-        if len({len(p) for p in self.starts + self.goals}) != 1:
-            raise fail("expected points of one dimension, like every start", "goals")
-        return self
-
-
-Queries = variants("kind", RandomQueries, GridQueries, ExplicitQueries)
-
-
-# --------------------------------------------------------------------------- bounds
-
-def _as_tuple(v) -> tuple[float, ...]:
-    return v if isinstance(v, tuple) else (v,)
-
-
-def _check_order(lower, upper, *at) -> None:
-    if lower is None or upper is None:
-        return
-    lo, hi = _as_tuple(lower), _as_tuple(upper)
-    if len(lo) > 1 and len(hi) > 1 and len(lo) != len(hi):
-        raise fail(f"expected as many values as lower ({len(lo)}), got {show(list(hi))}",
-                   *at, "upper")
-    for i in range(max(len(lo), len(hi))):
-        if lo[i % len(lo)] > hi[i % len(hi)]:
-            raise fail(f"expected upper >= lower ({show(lower)}) in every dimension, got "
-                       f"{show(upper)}", *at, "upper")
-
-
-class NoBounds(Model):
-    """No bounds: every query's optimum is the closed form (the demo plus a linear ramp)."""
-
-    kind: Literal["none"] = "none"
-
-
-class BoxBounds(Model):
-    """One box for every sample; ``null`` = unbounded on that side."""
-
-    kind: Literal["box"] = "box"
-    lower: BoundValue = None
-    upper: BoundValue = None
-
-    @model_validator(mode="after")
-    def _sides(self):
-        if self.lower is None and self.upper is None:
-            raise fail("expected at least one of lower, upper (or kind: none)")
-        _check_order(self.lower, self.upper)
-        return self
-
-
-class Segment(Model):
-    """Bounds on the samples with ``from <= t / (T - 1) < to`` (``to == 1`` includes the
-    last sample); ``null`` = unbounded on that side."""
-
-    start: Float(ge=0.0, le=1.0) = Field(alias="from")
-    stop: Float(ge=0.0, le=1.0) = Field(alias="to")
-    lower: BoundValue = None
-    upper: BoundValue = None
-
-    @model_validator(mode="after")
-    def _sides(self):
-        if self.stop <= self.start:
-            raise fail(f"expected a fraction > from ({self.start}), got {self.stop}", "to")
-        if self.lower is None and self.upper is None:
-            raise fail("expected at least one of lower, upper")
-        _check_order(self.lower, self.upper)
-        return self
-
-
-class SegmentBounds(Model):
-    """Bounds on fractions of the trajectory (the paper's Fig. 2)."""
-
-    kind: Literal["segments"] = "segments"
-    segments: Annotated[tuple[Segment, ...], Field(min_length=1)]
-
-    @field_validator("segments", mode="before")
+    @field_validator("dir")
     @classmethod
     def _non_empty(cls, v):
-        if isinstance(v, (list, tuple)) and not v:
-            raise fail(f"expected a list of at least 1 item(s), got {show(v)}")
+        if v is not None and not v.strip():
+            raise fail(f"expected a non-empty folder path, got {show(v)}")
         return v
 
-    @model_validator(mode="after")
-    def _no_overlap(self):
-        segs = self.segments
-        order = sorted(range(len(segs)), key=lambda i: segs[i].start)
-        for a, b in zip(order, order[1:]):
-            if segs[b].start < segs[a].stop:
-                raise fail(f"segments must not overlap; from = {segs[b].start} is inside "
-                           f"segment [{a}] ({segs[a].start} to {segs[a].stop})", "segments", b)
-        return self
+    def folder(self, default: str) -> str:
+        """``dir``, else ``results/<default>``."""
+        return self.dir or f"results/{default}"
 
-
-class BandBounds(Model):
-    """A band around the straight line from the new start to the new goal: half-width
-    ``width`` (data units) or ``relative_width`` (fraction of the demo's largest deviation
-    from its chord, per dimension); exactly one is set."""
-
-    kind: Literal["band"] = "band"
-    width: Optional[Floats(ge=0.0, description="half-width in data units")] = None
-    relative_width: Optional[Float(ge=0.0, description=(
-        "half-width as a fraction of the demo's largest deviation from its chord"))] = None
-
-    @model_validator(mode="after")
-    def _one_width(self):
-        if (self.width is None) == (self.relative_width is None):
-            raise fail("expected exactly one of width, relative_width")
-        return self
-
-
-Bounds = variants("kind", NoBounds, BoxBounds, SegmentBounds, BandBounds)
-
-
-# --------------------------------------------------------------------------- outputs
 
 class OutputSpec(Model):
     """Where and how results are written (does not change the numbers, except ``dtype``
@@ -371,18 +132,13 @@ class SweepFile(Model):
     dataset: Dataset
     queries: Queries
     bounds: Bounds = Field(default_factory=NoBounds)
-    solver: Annotated[solver_spec_type(), Field(default_factory=default_solver)]
+    solver: SolverBlock = None
     chunk_size: Int(ge=1, description="queries per morph_batch call") = 128
     output: OutputSpec
     figures: FigureSpec = Field(default_factory=FigureSpec)
     sweep: Optional[Annotated[dict[str, Annotated[list[Any], Field(min_length=1)]], Field(
         description="dotted key paths to lists of values; the Cartesian product gives the runs",
         json_schema_extra={"propertyNames": {"pattern": _SWEEP_KEY}})]] = None
-
-    @field_validator("solver", mode="before")
-    @classmethod
-    def _solver_name(cls, v):
-        return with_default_name(v)
 
 
 # --------------------------------------------------------------------------- runs
@@ -464,8 +220,8 @@ def load_config(path) -> SweepConfig:
     doc = load_yaml(path)
     file = str(path)
     context = {"base_dir": Path(file).resolve().parent}
-    runs, first = [], None
-    for i, params in enumerate(_expand_sweep(doc, file)):
+    runs, first, models = [], None, []
+    for params in _expand_sweep(doc, file):
         run_doc = copy.deepcopy(doc)
         for key, value in params:
             _set_path(run_doc, key, value, file)
@@ -473,11 +229,16 @@ def load_config(path) -> SweepConfig:
         if params:
             suffix = " (in the sweep run with " + ", ".join(
                 f"{k} = {show(v)}" for k, v in params) + ")"
-        model = validate(SweepFile, run_doc, file, context=context, suffix=suffix)
+        models.append((params, validate(SweepFile, run_doc, file, context=context, suffix=suffix),
+                       suffix))
+    # Every other mistake is reported before the solvers' options are checked (which imports
+    # the solver classes, hence JAX).
+    for i, (params, model, suffix) in enumerate(models):
         first = first or model
         frozen = tuple((k, _freeze(v)) for k, v in params)
+        solver = validate_solver(model.solver, file, suffix=suffix)
         runs.append(RunSpec(f"run{i}", frozen, model.dataset, model.queries, model.bounds,
-                            model.solver, model.chunk_size, model.output.dtype))
+                            solver, model.chunk_size, model.output.dtype))
     name = first.name if first.name is not None else Path(file).stem
     return SweepConfig(file, name, tuple(runs), first.output, first.figures, doc)
 
@@ -539,32 +300,24 @@ def thaw(value):
 
 
 def json_schema() -> dict:
-    """The JSON Schema (draft 2020-12) of a sweep configuration file."""
-    schema = SweepFile.model_json_schema()
+    """The JSON Schema (draft 2020-12) of a sweep configuration file (with the solvers'
+    options, read from the solver classes)."""
+    from pydantic import create_model
+
+    full = create_model("SweepFile", __base__=SweepFile, __doc__=SweepFile.__doc__,
+                        solver=(solver_spec_type(), Field(default_factory=default_solver)))
+    schema = full.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "mtm sweep configuration"
     return schema
 
 
 __all__ = [
-    "BandBounds",
-    "BoxBounds",
-    "Bounds",
-    "Dataset",
-    "ExplicitQueries",
     "FigureSpec",
-    "FileDataset",
-    "GridQueries",
-    "LasaDataset",
-    "NoBounds",
+    "OutputDir",
     "OutputSpec",
-    "Queries",
     "RUN_KEYS",
-    "RandomQueries",
     "RunSpec",
-    "Segment",
-    "SegmentBounds",
-    "SineDataset",
     "SweepConfig",
     "SweepFile",
     "json_schema",

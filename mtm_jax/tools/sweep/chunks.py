@@ -9,20 +9,20 @@ Chunk ``k`` of run ``r`` is two verified parts of the :class:`~mtm_jax.tools.sto
 
 Both records carry the run's numbers hash (:func:`run_numbers`: the run's settings, the
 demo files' contents, the package version and the core's source digest) and the chunk's
-query range. Once the per-shape trajectory files that cover a chunk are written and
+query range; the numbers hash covers the config modules that load the demos, draw the
+queries and build the bounds, and this module (which computes the metrics). Once the per-shape trajectory files that cover a chunk are written and
 verified, its ``.x.npy`` is deleted: trajectories are stored once.
 """
 
 from __future__ import annotations
 
-import hashlib
 import io
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from mtm_jax.tools.config import FileDataset, RunSpec
+from mtm_jax.tools.config import RunSpec
 from mtm_jax.tools.store import PartState, Store, StoreError, load_npz, numbers_hash
 from mtm_jax.tools.sweep.bounds import build_bounds, chord_deviation
 from mtm_jax.tools.sweep.distribute import ChunkSolver, Plan, owns
@@ -32,15 +32,17 @@ METRICS = ("cost", "converged", "status", "kkt_residual", "iterations", "max_vio
            "start_error", "goal_error", "bounds_active", "samples_on_bound")
 
 
-def _file_digests(run: RunSpec) -> dict[str, str]:
-    if not isinstance(run.dataset, FileDataset):
-        return {}
-    return {p: hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in run.dataset.files}
+def _sources() -> list[Path]:
+    """The tools' modules that compute a run's inputs and metrics (beyond the core)."""
+    from mtm_jax.tools.config import bounds, dataset, queries
+
+    return [Path(m.__file__) for m in (bounds, dataset, queries)] + [Path(__file__)]
 
 
 def run_numbers(run: RunSpec) -> str:
     """The numbers hash of a run's parts (see the module docstring)."""
-    return numbers_hash({"run": run.settings(), "files": _file_digests(run)})
+    return numbers_hash({"run": run.settings(), "files": run.dataset.digests()},
+                        sources=_sources())
 
 
 def metrics_rel(run: str, k: int) -> str:

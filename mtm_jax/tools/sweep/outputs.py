@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mtm_jax.results import status_counts
-from mtm_jax.tools.config import FigureSpec, NoBounds, OutputSpec
+from mtm_jax.tools.config import FigureSpec, OutputSpec
 from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
 from mtm_jax.tools.sweep.bounds import build_bounds
@@ -96,11 +96,11 @@ def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs
                     chunks.drop_x(k)
         if figs.enabled:
             bounds = None
-            if k_show and not isinstance(run.bounds, NoBounds):
-                lo_b, hi_b = build_bounds(
-                    run, np.repeat(qs.demos[i], k_show, axis=0),
-                    qs.starts[i, :, :k_show].reshape(-1, dim),
-                    qs.goals[i, :, :k_show].reshape(-1, dim), cfg_file)
+            lo_b, hi_b = build_bounds(
+                run, np.repeat(qs.demos[i], k_show, axis=0),
+                qs.starts[i, :, :k_show].reshape(-1, dim),
+                qs.goals[i, :, :k_show].reshape(-1, dim), cfg_file) if k_show else (None, None)
+            if lo_b is not None:
                 shape4 = (n_d, k_show, t, dim)
                 bounds = (np.broadcast_to(lo_b, (n_d * k_show, t, dim)).reshape(shape4),
                           np.broadcast_to(hi_b, (n_d * k_show, t, dim)).reshape(shape4))

@@ -201,25 +201,10 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
             pool.shutdown(cancel_futures=True)
 
 
-def _bounds_text(b) -> str:
-    fmt = lambda v: "none" if v is None else (f"{v:g}" if isinstance(v, float)  # noqa: E731
-                                               else "(" + ", ".join(f"{u:g}" for u in v) + ")")
-    if b.kind == "band":
-        if b.relative_width is not None:
-            return (f"band around the start-goal line, half-width {b.relative_width:g} x the "
-                    "demo's largest chord deviation")
-        return f"band around the start-goal line, half-width {fmt(b.width)}"
-    if b.kind == "box":
-        return f"box [{fmt(b.lower)}, {fmt(b.upper)}]"
-    if b.kind == "segments":
-        return f"{len(b.segments)} segment(s) of the trajectory"
-    return "none"
-
-
 def _title(name: str, run) -> str:
     """A figure title: the sweep, the run's swept values (if any), its bounds."""
     head = f"{name}: {run.label}" if run.params else name
-    return f"{head}\nbounds: {_bounds_text(run.bounds)}"
+    return f"{head}\nbounds: {run.bounds.describe()}"
 
 
 def _local_device_count() -> int:
