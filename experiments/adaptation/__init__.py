@@ -16,46 +16,57 @@ Run it with ``mtm adapt CONFIG [--out DIR]`` or ``python -m experiments.adaptati
 
 from __future__ import annotations
 
-import io
 import time
 from pathlib import Path
 
-import numpy as np
-from pydantic import TypeAdapter
+from experiments.adaptation.config import ObstaclesConfig, PerturbationConfig
 
-from experiments.adaptation import common, obstacles, perturbation
-from experiments.adaptation.config import AdaptConfig, ObstaclesConfig, PerturbationConfig
-from mtm_jax.tools import report
-from mtm_jax.tools.config import load_yaml, validate
-from mtm_jax.tools.store import PartState, open_experiment
-
-_EXPERIMENTS = {"obstacles": (obstacles, "fig6a.png"), "perturbation": (perturbation, "fig6b.png")}
+# experiment -> (its module, its figure); the modules are imported by run (not here: a
+# configuration is checked without importing JAX)
+_EXPERIMENTS = {"obstacles": ("obstacles", "fig6a.png"),
+                "perturbation": ("perturbation", "fig6b.png")}
 
 
 def load_config(path) -> ObstaclesConfig | PerturbationConfig:
     """Parse and check an adaptation config; a :class:`ConfigError` names the key."""
+    from pydantic import TypeAdapter
+
+    from experiments.adaptation.config import AdaptConfig
+    from mtm_jax.tools.config import load_yaml, validate
+
     cfg = validate(TypeAdapter(AdaptConfig), load_yaml(path), str(path))
     cfg._file = str(path)
     return cfg
 
 
-def run(config_path: str, out_dir: str | None = None) -> Path:
+def run(config_path: str, out_dir: str | None = None, *, force: bool = False) -> Path:
     """Run one adaptation experiment; returns the output folder.
 
     Args:
         config_path: a YAML file (``configs/fig6a_obstacles.yaml``,
             ``configs/fig6b_perturbation.yaml``).
         out_dir: overrides the config's ``output.dir``.
+        force: replace the results of another configuration in the output folder.
 
     Raises:
         ConfigError: an invalid configuration (names the key).
         StoreError: the folder holds another configuration's results, or cannot be written.
     """
+    import importlib
+    import io
+
+    import numpy as np
+
+    from experiments.adaptation import common
+    from mtm_jax.tools import report
+    from mtm_jax.tools.store import PartState, open_experiment
+
     cfg = load_config(config_path)
-    module, figure_name = _EXPERIMENTS[cfg.experiment]
+    name, figure_name = _EXPERIMENTS[cfg.experiment]
+    module = importlib.import_module(f"experiments.adaptation.{name}")
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     store, numbers = open_experiment(out, kind="adapt", settings=cfg.settings(),
-                                     config_file=config_path,
+                                     config_file=config_path, force=force,
                                      sources=[module.__file__, common.__file__])
     part = f"parts/{cfg.experiment}.{cfg.digest()}.npz"
     n = len(cfg.data.shapes) * cfg.queries.count

@@ -33,15 +33,18 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from experiments.dilemma import compute as _compute
-from experiments.dilemma.compute import Setting, ShapeQueries, compute_shape, settings, shape_rows
 from experiments.dilemma.config import DilemmaConfig
-from experiments.dilemma.findings import summarize, summary_markdown
-from experiments.dilemma.plots import overlay_plot, pareto_plot
-from mtm_jax.tools import report
-from mtm_jax.tools.config import load_model
-from mtm_jax.tools.progress import Progress
-from mtm_jax.tools.store import PartState, open_experiment
+
+_LAZY = {"Setting": "compute", "ShapeQueries": "compute", "compute_shape": "compute",
+         "settings": "compute", "summarize": "findings"}
+
+
+def __getattr__(name):  # the computation is imported on first use (not to check a config)
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f"experiments.dilemma.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'experiments.dilemma' has no attribute {name!r}")
 
 
 def load_config(path) -> DilemmaConfig:
@@ -50,6 +53,8 @@ def load_config(path) -> DilemmaConfig:
     Raises:
         ConfigError: naming the file, the key path and what was expected.
     """
+    from mtm_jax.tools.config import load_model
+
     cfg, _ = load_model(DilemmaConfig, path)
     cfg._file = str(path)
     return cfg
@@ -61,7 +66,8 @@ def _metric_columns():
     return tuple(metrics.METRICS)
 
 
-def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
+def run(config_path: str, out_dir: str | None = None, *, progress=None,
+        force: bool = False) -> Path:
     """Run the dilemma experiment; returns the output folder.
 
     Args:
@@ -69,16 +75,26 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
         out_dir: output folder; ``None`` uses the config's ``output.dir``.
         progress: as for :func:`mtm_jax.tools.sweep.run_sweep` (a bar on a terminal,
             plain lines otherwise; ``"off"`` for none).
+        force: replace the results of another configuration in the output folder.
 
     Raises:
         ConfigError: an invalid configuration (file, key path, expectation).
         StoreError: the folder holds another configuration's results, or cannot be written.
     """
+    from experiments.dilemma import compute as _compute
+    from experiments.dilemma.compute import shape_rows
+    from experiments.dilemma.findings import summarize, summary_markdown
+    from experiments.dilemma.plots import overlay_plot, pareto_plot
+    from mtm_jax.tools import report
+    from mtm_jax.tools.progress import Progress
+    from mtm_jax.tools.store import PartState, open_experiment
+
     t0 = time.perf_counter()
     cfg = load_config(config_path)
     out = Path(out_dir if out_dir is not None else cfg.output.folder(cfg.name or "dilemma"))
     store, numbers = open_experiment(out, kind="dilemma", settings=cfg.settings(),
-                                     config_file=config_path, sources=[_compute.__file__])
+                                     config_file=config_path, sources=[_compute.__file__],
+                                     force=force)
     floats = _metric_columns()
     rows, computed = [], 0
     with Progress(len(cfg.data.shapes), "dilemma", "shape", mode=progress) as bar:

@@ -18,28 +18,31 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
-import mtm_jax
-from experiments.template import compute as _compute
-from experiments.template.compute import fit_templates, lasa_folds, leave_one_out
 from experiments.template.config import TemplateConfig
-from mtm_jax.tools import report
-from mtm_jax.tools.config import load_model
-from mtm_jax.tools.progress import Progress
-from mtm_jax.tools.store import PartState, load_npz, open_experiment
 
 METHODS = ("fitted", "mean", "single", "best single")
 
 
+def __getattr__(name):  # the computation is imported on first use (not to check a config)
+    if name in ("fit_templates", "lasa_folds", "leave_one_out"):
+        from experiments.template import compute
+
+        return getattr(compute, name)
+    raise AttributeError(f"module 'experiments.template' has no attribute {name!r}")
+
+
 def load_config(path) -> TemplateConfig:
     """Parse and check a template configuration strictly (``ConfigError`` on mistakes)."""
+    from mtm_jax.tools.config import load_model
+
     cfg, _ = load_model(TemplateConfig, path)
     cfg._file = str(path)
     return cfg
 
 
-def _group(cfg: TemplateConfig, shapes: list[str]) -> dict[str, np.ndarray]:
+def _group(cfg: TemplateConfig, shapes: list[str]):
+    from experiments.template.compute import fit_templates, lasa_folds, leave_one_out
+
     folds = lasa_folds(shapes, samples=cfg.data.resample)
     tau, loss = fit_templates(folds, steps=cfg.fit.steps, learning_rate=cfg.fit.learning_rate)
     errors = leave_one_out(folds, tau)
@@ -49,7 +52,13 @@ def _group(cfg: TemplateConfig, shapes: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
-def _plots(rows: dict[str, np.ndarray], example: dict[str, np.ndarray], cfg, store) -> None:
+def _plots(rows: dict, example: dict, cfg, store) -> None:
+    import numpy as np
+
+    import mtm_jax
+    from experiments.template.compute import lasa_folds
+    from mtm_jax.tools import report
+
     plt = report.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     data = [rows[f"error_{m.replace(' ', '_')}"] for m in METHODS]
@@ -79,18 +88,27 @@ def _plots(rows: dict[str, np.ndarray], example: dict[str, np.ndarray], cfg, sto
     report.save_figure(fig, store.path("example.png"), tight=True)
 
 
-def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
+def run(config_path: str, out_dir: str | None = None, *, progress=None,
+        force: bool = False) -> Path:
     """Run the template experiment; returns the output folder.
 
     Raises:
         ConfigError: an invalid configuration (file, key path, expectation).
         StoreError: the folder holds another configuration's results, or cannot be written.
     """
+    import numpy as np
+
+    from experiments.template import compute as _compute
+    from mtm_jax.tools import report
+    from mtm_jax.tools.progress import Progress
+    from mtm_jax.tools.store import PartState, load_npz, open_experiment
+
     t0 = time.perf_counter()
     cfg = load_config(config_path)
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     store, numbers = open_experiment(out, kind="template", settings=cfg.settings(),
-                                     config_file=config_path, sources=[_compute.__file__])
+                                     config_file=config_path, sources=[_compute.__file__],
+                                     force=force)
     shapes = list(cfg.data.shapes)
     groups = [shapes[i:i + cfg.fit.shapes_per_part]
               for i in range(0, len(shapes), cfg.fit.shapes_per_part)]

@@ -2,33 +2,38 @@
 
 ::
 
-    mtm sweep CONFIG [--out DIR] [--resume]   generalization sweep (mtm_jax.tools.sweep)
-    mtm schema                                JSON Schema of the sweep configuration
+    mtm sweep CONFIG [--out DIR] [--resume] [--force]   generalization sweep (mtm_jax.tools.sweep)
+    mtm schema [COMMAND]                      JSON Schema of a command's configuration
     mtm datasets                              the built-in demos
-    mtm dilemma CONFIG [--out DIR]            experiments.dilemma
-    mtm adapt CONFIG [--out DIR]              experiments.adaptation
-    mtm template CONFIG [--out DIR]           experiments.template
-    mtm execute CONFIG [--out DIR]            experiments.execution (needs the sim extra)
+    mtm dilemma CONFIG [--out DIR] [--force]  experiments.dilemma
+    mtm adapt CONFIG [--out DIR] [--force]    experiments.adaptation
+    mtm template CONFIG [--out DIR] [--force] experiments.template
+    mtm execute CONFIG [--out DIR] [--force]  experiments.execution (needs the sim extra)
     mtm --version
 
-A user's mistake (a missing file, an invalid config, an output folder of another
-configuration, a folder that cannot be written) is one message on stderr and exit status 2,
-without a traceback; an interrupted command exits with 130 and resumes when run again.
+A user's mistake (a missing file, an invalid config, a config of another command, a
+``ValueError`` of the computation such as a pose the arm cannot reach, an output folder of
+another configuration, a folder that cannot be written) is one line on stderr and exit
+status 2, without a traceback (``MTM_TRACEBACK=1`` shows it); an interrupted command exits
+with 130 and resumes when run again. ``--force`` replaces another configuration's results
+in the output folder; a folder whose run failed before its first result never blocks.
 
-Experiments are a registry (:data:`EXPERIMENTS`): a subcommand ``mtm NAME CONFIG [--out
-DIR]`` per entry, whose module has ``run(config_path, out_dir) -> Path`` (see
-``experiments/__init__.py`` for how to add one).
+Commands are a registry (:data:`SWEEP`, :data:`EXPERIMENTS`): each names the model of its
+configuration (``mtm schema COMMAND`` prints its JSON Schema), and an experiment
+``mtm NAME CONFIG [--out DIR]`` names a module with ``run(config_path, out_dir) -> Path``
+(see ``experiments/__init__.py`` for how to add one). The configuration is checked before
+the command imports its computation (JAX): a mistake costs a fraction of a second.
 
-The JAX persistent compilation cache is enabled for every command that computes, in
-``$MTM_JAX_CACHE_DIR`` or else ``$XDG_CACHE_HOME/mtm_jax/jax`` (``~/.cache/mtm_jax/jax``),
-so repeated runs do not recompile. Nothing heavy is imported before a command needs it
-(``mtm --version`` does not import JAX).
+JAX's persistent compilation cache is on for every command that computes
+(:mod:`mtm_jax._cache`: ``$MTM_JAX_CACHE_DIR``, default ``~/.cache/mtm_jax/jax``;
+``MTM_JAX_CACHE_DIR=off`` turns it off).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import os
 import sys
@@ -36,55 +41,47 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+from mtm_jax._cache import cache_dir, enable_compilation_cache
+
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 
 
 class Experiment(NamedTuple):
-    """One ``mtm NAME CONFIG [--out DIR]`` subcommand: ``module.run(config, out)``."""
+    """One ``mtm NAME CONFIG [--out DIR]`` subcommand: ``module.run(config, out)``, whose
+    configuration is the model ``config`` (``"module:attribute"``)."""
 
     name: str
     module: str
     help: str
+    config: str
 
+
+SWEEP_CONFIG = "mtm_jax.tools.config.sweep:SweepFile"  # the sweep's configuration model
 
 EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("dilemma", "experiments.dilemma",
-               "the paper's generalization/pattern dilemma comparison (Fig. 4)"),
+               "the paper's generalization/pattern dilemma comparison (Fig. 4)",
+               "experiments.dilemma.config:DilemmaConfig"),
     Experiment("adapt", "experiments.adaptation",
-               "online adaptation: obstacles (Fig. 6a) and goal perturbations (Fig. 6b)"),
+               "online adaptation: obstacles (Fig. 6a) and goal perturbations (Fig. 6b)",
+               "experiments.adaptation.config:AdaptConfig"),
     Experiment("template", "experiments.template",
-               "templates fitted by gradient descent through morph_batch, leave-one-out"),
+               "templates fitted by gradient descent through morph_batch, leave-one-out",
+               "experiments.template.config:TemplateConfig"),
     Experiment("execute", "experiments.execution",
-               "Algorithm 4 on a simulated arm (MuJoCo, the sim extra; Figs. 7-8)"),
+               "Algorithm 4 on a simulated arm (MuJoCo, the sim extra; Figs. 7-8)",
+               "experiments.execution.config:ExecutionConfig"),
 )
+
+
+def configs() -> dict[str, str]:
+    """``{command: its configuration model}`` for every command that reads one."""
+    return {"sweep": SWEEP_CONFIG} | {e.name: e.config for e in EXPERIMENTS}
 
 
 class _UserError(Exception):
     """A mistake to report in one line, without a traceback."""
-
-
-def cache_dir() -> Path:
-    """Where the CLI keeps JAX's persistent compilation cache."""
-    env = os.environ.get("MTM_JAX_CACHE_DIR")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "mtm_jax" / "jax"
-
-
-def enable_compilation_cache() -> Path:
-    """Turn on JAX's persistent compilation cache (CLI only: a library must not change
-    global JAX settings for its users)."""
-    import jax
-
-    path = cache_dir()
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    # Cache every compiled kernel, not only those that took > 1 s to compile.
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return path
 
 
 def _version() -> str:
@@ -93,12 +90,17 @@ def _version() -> str:
     return f"mtm-jax {__version__}"
 
 
+def _force_option(p) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="replace the results of another configuration in the output folder")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mtm",
         description="Motion Trajectory Morphing: exact, batched, in JAX.",
         epilog="Run 'mtm COMMAND --help' for a command's options. The compilation cache is "
-               "in $MTM_JAX_CACHE_DIR (default ~/.cache/mtm_jax/jax).",
+               "in $MTM_JAX_CACHE_DIR (default ~/.cache/mtm_jax/jax; 'off' turns it off).",
     )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -114,23 +116,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default: the config's output.dir)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted sweep in the output folder; refuse to start afresh")
+    _force_option(p)
     g = p.add_argument_group(
         "across machines",
         "Run the same command on every machine, with one output folder on a shared file "
-        "system: jax.distributed.initialize() connects the processes (cluster environments "
-        "such as SLURM or Open MPI are detected; else give the three options below), each "
-        "process solves its share of the chunks and process 0 writes the outputs.")
+        "system: each process solves its share of the chunks and process 0 writes the "
+        "outputs. The processes meet in the folder (no network): this process's index and "
+        "their number come from --process-id and --num-processes, or from SLURM or Open "
+        "MPI. A process that stops, fails or never starts ends the others with a one-line "
+        "error; the finished chunks are kept, and a rerun (any number of processes) "
+        "completes the sweep.")
     g.add_argument("--distributed", action="store_true",
-                   help="call jax.distributed.initialize() first")
-    g.add_argument("--coordinator", metavar="HOST:PORT", help="address of process 0")
+                   help="run as one of several processes")
     g.add_argument("--num-processes", type=int, metavar="N", help="number of processes")
     g.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0..N-1")
+    g.add_argument("--peer-timeout", type=float, metavar="S", default=120.0,
+                   help="seconds without a sign of a process (another machine's) before it "
+                        "counts as stopped, or as never started (default 120)")
     p.set_defaults(handler=_cmd_sweep)
 
-    p = sub.add_parser("schema", help="print the JSON Schema of sweep configurations",
-                       description="Print the JSON Schema (draft 2020-12) of the sweep "
-                       "configuration, for editors that validate YAML (e.g. "
-                       "'mtm schema > mtm-sweep.schema.json').")
+    p = sub.add_parser("schema", help="print the JSON Schema of a command's configuration",
+                       description="Print the JSON Schema (draft 2020-12) of the "
+                       "configuration of COMMAND (default: sweep), for editors that validate "
+                       "YAML (e.g. 'mtm schema execute > mtm-execute.schema.json').")
+    p.add_argument("schema_of", metavar="COMMAND", nargs="?", default="sweep",
+                   choices=list(configs()), help=f"one of {', '.join(configs())}")
     p.set_defaults(handler=_cmd_schema)
 
     p = sub.add_parser("datasets", help="list the built-in demos",
@@ -141,35 +151,48 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(exp.name, help=exp.help, description=f"{exp.help} ({exp.module}.run).")
         p.add_argument("config", metavar="CONFIG", help="YAML experiment configuration")
         p.add_argument("--out", metavar="DIR", help="output folder (default: from the config)")
-        p.set_defaults(handler=_cmd_experiment, module=exp.module)
+        _force_option(p)
+        p.set_defaults(handler=_cmd_experiment, module=exp.module, model=exp.config)
     return parser
 
 
+def _check_config(model: str, path: str, command: str) -> None:
+    """Validate a command's configuration file before importing its computation; a file
+    of another command says which one it is for."""
+    from mtm_jax.tools.config import ConfigError
+    from mtm_jax.tools.config.commands import check_file, wrong_command
+
+    try:
+        check_file(model, path)
+    except ConfigError as exc:
+        raise wrong_command(exc, command, configs()) from None
+
+
 def _cmd_sweep(args) -> int:
-    from mtm_jax.tools.sweep import run_sweep
-
-    given = [args.coordinator, args.num_processes, args.process_id]
+    given = [args.num_processes, args.process_id]
     if any(v is not None for v in given) and not args.distributed:
-        raise _UserError("--coordinator, --num-processes and --process-id need --distributed")
+        raise _UserError("--num-processes and --process-id need --distributed")
+    _check_config(SWEEP_CONFIG, args.config, "sweep")
+    from mtm_jax.tools.sweep import run_sweep
+    from mtm_jax.tools.sweep.distribute import Processes
+
+    processes = Processes.detect(args.num_processes, args.process_id, args.peer_timeout) \
+        if args.distributed else None
     enable_compilation_cache()
-    if args.distributed:
-        import jax
-
-        try:
-            jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-        except (ValueError, RuntimeError) as exc:
-            raise _UserError(f"jax.distributed.initialize() failed: {exc}") from None
     t0 = time.perf_counter()
-    result = run_sweep(args.config, args.out, resume=args.resume)
+    result = run_sweep(args.config, args.out, resume=args.resume, force=args.force,
+                       processes=processes)
     if result.summary is None:
-        import jax
-
-        print(f"process {jax.process_index()}: finished its chunks in "
+        print(f"process {processes.rank}: finished its chunks in "
               f"{time.perf_counter() - t0:.1f} s; process 0 writes the outputs")
         return 0
+    from mtm_jax.tools.report import status_text
+
     s = result.summary
     n = sum(r["queries"] for r in s["runs"])
-    state = "all converged" if s["all_converged"] else "NOT all converged (see the table)"
+    state = "all converged" if s["all_converged"] else (
+        "NOT all converged: " + status_text(_total_counts(s["runs"]), exclude_success=True)
+        + " query-dimensions (see the table's status_name)")
     mb = s.get("disk_bytes", {}).get("total", 0) / 1e6
     print(f"{s['sweep']}: {n} quer{'y' if n == 1 else 'ies'} in {len(s['runs'])} run(s), "
           f"{time.perf_counter() - t0:.1f} s, {state}")
@@ -178,10 +201,18 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _cmd_schema(args) -> int:
-    from mtm_jax.tools.config import json_schema
+def _total_counts(runs) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for r in runs:
+        for name, n in r.get("status_counts", {}).items():
+            total[name] = total.get(name, 0) + n
+    return total
 
-    print(json.dumps(json_schema(), indent=2))
+
+def _cmd_schema(args) -> int:
+    from mtm_jax.tools.config.commands import json_schema
+
+    print(json.dumps(json_schema(configs()[args.schema_of], args.schema_of), indent=2))
     return 0
 
 
@@ -194,30 +225,77 @@ def _cmd_datasets(args) -> int:
     for name in shapes:
         print(f"  {name}")
     print("sine: the paper's Fig. 2 demo, 1-D (dataset: {source: sine, samples: T})")
-    print("files: your own (T, D) demos in .npy, .npz or .csv (dataset: {source: files, files: [...]})")
+    print("files: your own (T, D) or (T,) demos in .npy, .npz or .csv "
+          "(dataset: {source: files, files: [...]})")
     return 0
 
 
-def _cmd_experiment(args) -> int:
+def _import(name: str, experiment: str):
+    """``importlib.import_module(name)`` (a part of ``experiment``), a missing module
+    reported as a user's error."""
     try:
-        module = importlib.import_module(args.module)
+        return importlib.import_module(name)
     except ModuleNotFoundError as exc:
         missing = exc.name or str(exc)
-        if args.module.startswith(missing) or missing == args.module:
+        if experiment.startswith(missing) or name.startswith(missing):
             raise _UserError(
-                f"{args.module} is not available in this installation "
+                f"{experiment} is not available in this installation "
                 "(run from a checkout of the repository that contains experiments/)"
             ) from None
         raise _UserError(
-            f"{args.module} needs the module {missing!r}, which is not "
+            f"{experiment} needs the module {missing!r}, which is not "
             "installed (see the README's installation options)"
         ) from None
-    if not callable(getattr(module, "run", None)):
+
+
+def _cmd_experiment(args) -> int:
+    _import(args.model.partition(":")[0], args.module)
+    _check_config(args.model, args.config, args.command)
+    module = _import(args.module, args.module)
+    run = getattr(module, "run", None)
+    if not callable(run):
         raise _UserError(f"{args.module} has no run(config_path, out_dir)")
+    options = {}
+    if args.force:
+        if "force" not in inspect.signature(run).parameters:
+            raise _UserError(f"--force: {args.module}.run cannot replace a folder's results "
+                             "yet; delete the folder or choose another with --out")
+        options["force"] = True
     enable_compilation_cache()
-    path = module.run(args.config, args.out)
+    path = run(args.config, args.out, **options)
     print(f"results in {path}")
     return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return text or type(exc).__name__
+
+
+def _user_error(exc: BaseException) -> bool:
+    """A mistake of the user's (reported in one line): a config, store or CLI error, or a
+    ValueError (the computation's checks of its inputs). The classes are looked up where
+    loaded: a command that never imported the config package cannot have raised its
+    errors."""
+    if isinstance(exc, (_UserError, ValueError)):
+        return True
+    for module, name in (("mtm_jax.tools.config._base", "ConfigError"),
+                         ("mtm_jax.tools.store", "StoreError")):
+        mod = sys.modules.get(module)
+        if mod is not None and isinstance(exc, getattr(mod, name)):
+            return True
+    return False
+
+
+def _with_file(exc: BaseException, args) -> str:
+    """The message, with the configuration file in front where the message does not
+    name it already (a ValueError of the computation)."""
+    text = _one_line(exc)
+    config = getattr(args, "config", None)
+    if isinstance(exc, ValueError) and config and not text.startswith(str(config)) and \
+            type(exc).__name__ != "ConfigError":
+        text = f"{config}: {text}"
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,29 +305,32 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USER_ERROR
-    from mtm_jax.tools.config import ConfigError
-    from mtm_jax.tools.progress import Interrupted
-    from mtm_jax.tools.store import StoreError
-
     try:
         return args.handler(args)
-    except (ConfigError, StoreError, _UserError) as exc:
-        print(f"mtm {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USER_ERROR
     except BrokenPipeError:  # e.g. `mtm datasets | head`
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the flush at exit
         return 0
+    except KeyboardInterrupt as exc:
+        message = getattr(exc, "message", None) or (
+            "interrupted; finished chunks are kept: run the same command again to continue")
+        print(f"mtm {args.command}: {message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except OSError as exc:  # e.g. a demo file that vanished, a folder that cannot be read
+        if _user_error(exc):
+            print(f"mtm {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+            return EXIT_USER_ERROR
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         print(f"mtm {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except Interrupted as exc:
-        print(f"mtm {args.command}: {exc.message}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except KeyboardInterrupt:
-        print(f"mtm {args.command}: interrupted; finished chunks are kept: run the same "
-              "command again to continue", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except Exception as exc:
+        if not _user_error(exc) or os.environ.get("MTM_TRACEBACK"):
+            raise
+        print(f"mtm {args.command}: error: {_with_file(exc, args)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+
+__all__ = ["EXPERIMENTS", "Experiment", "SWEEP_CONFIG", "build_parser", "cache_dir",
+           "configs", "enable_compilation_cache", "main"]
 
 
 if __name__ == "__main__":  # pragma: no cover

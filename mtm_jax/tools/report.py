@@ -42,14 +42,15 @@ def versions(*packages: str) -> dict[str, str]:
     return out
 
 
-def device_info(devices=None) -> dict:
-    """The JAX devices that computed: platform, kind, count, process count."""
+def device_info(devices=None, process_count: int = 1) -> dict:
+    """The JAX devices that computed (those of one process): platform, kind, count, and
+    the number of processes that computed."""
     import jax
 
     devices = list(jax.local_devices() if devices is None else devices)
     d = devices[0]
     return {"platform": d.platform, "kind": d.device_kind, "count": len(devices),
-            "process_count": jax.process_count()}
+            "process_count": process_count}
 
 
 def columns_of(rows: Sequence[dict]) -> dict[str, list]:
@@ -131,6 +132,31 @@ def write_summary(path: str | Path, summary: dict) -> Path:
     return write_bytes(path, json_bytes(summary))
 
 
+def status_names(codes) -> np.ndarray:
+    """The :class:`mtm_jax.Status` names of status codes (any shape): ``"SUCCESS"``, ...,
+    for the tables' ``status_name`` column (the codes stay in ``status``)."""
+    from mtm_jax.results import Status
+
+    codes = np.asarray(codes)
+    names = np.array([m.name for m in Status], dtype=object)
+    lookup = {int(m): i for i, m in enumerate(Status)}
+    return names[np.vectorize(lookup.__getitem__, otypes=[np.intp])(codes)] if codes.size \
+        else np.empty(codes.shape, object)
+
+
+def status_counts(codes) -> dict[str, int]:
+    """``{status name: count}`` of status codes (any shape), most frequent first."""
+    names, counts = np.unique(status_names(codes).astype(str), return_counts=True)
+    order = np.argsort(-counts, kind="stable")
+    return {str(names[i]): int(counts[i]) for i in order}
+
+
+def status_text(counts: dict[str, int], *, exclude_success: bool = False) -> str:
+    """``{name: count}`` as ``"3 Status.MAX_STEPS, 1 Status.NOT_CERTIFIED"``, for logs."""
+    items = [(k, n) for k, n in counts.items() if not (exclude_success and k == "SUCCESS")]
+    return ", ".join(f"{n} Status.{k}" for k, n in items) or "none"
+
+
 def log(message: str) -> None:
     """A one-line note on stderr (what every command prints besides its progress)."""
     print(message, file=sys.stderr, flush=True)
@@ -144,6 +170,9 @@ __all__ = [
     "pyplot",
     "read_csv",
     "save_figure",
+    "status_counts",
+    "status_names",
+    "status_text",
     "versions",
     "write_summary",
     "write_table",

@@ -4,8 +4,11 @@ Every command that computes (``mtm sweep``, ``mtm dilemma``, ``mtm adapt``, and 
 experiment) writes through a :class:`Store`:
 
 - ``manifest.json`` names the store's ``kind`` and the hash of the configuration that owns
-  the folder. Opening a folder that holds another configuration, or a non-empty folder that
-  is not a store, is a :class:`StoreError`: results are never mixed or overwritten.
+  the folder. Opening a folder that holds another configuration's results, or a non-empty
+  folder that is not a store, is a :class:`StoreError`: results are never mixed or
+  overwritten, unless ``force`` (``--force``) replaces another configuration's results. A
+  store that holds no result yet (a run that failed before its first part) never blocks:
+  the next configuration takes it over.
 - Every file is written atomically (:func:`write_atomic`: a temporary file, then
   ``os.replace``), so a reader or a resumed run sees the old file or the complete new one.
 - Resumable units of work ("parts": a sweep's chunks, a dilemma shape) are written with
@@ -42,6 +45,7 @@ import numpy as np
 
 MANIFEST = "manifest.json"
 RECORDS = ".records"
+PROCESSES = ".processes"  # status files of the processes of a multi-process sweep
 
 
 class StoreError(Exception):
@@ -199,8 +203,8 @@ def numbers_hash(settings, *, sources: Iterable[str | Path] = ()) -> str:
                            "sources": source_digest(sources) if sources else None})
 
 
-def open_experiment(root, *, kind: str, settings, config_file, sources: Iterable[str | Path]
-                    ) -> tuple["Store", str]:
+def open_experiment(root, *, kind: str, settings, config_file, sources: Iterable[str | Path],
+                    force: bool = False) -> tuple["Store", str]:
     """The store of an experiment's configuration and the numbers hash of its parts.
 
     Args:
@@ -211,6 +215,7 @@ def open_experiment(root, *, kind: str, settings, config_file, sources: Iterable
         config_file: the configuration's path, recorded in a new manifest.
         sources: the experiment's modules that compute the numbers (see
             :func:`numbers_hash`).
+        force: replace another configuration's results in ``root`` (:meth:`Store.open`).
 
     Returns:
         ``(store, numbers)``: :meth:`Store.open` of ``root`` for the hash of ``settings``, and
@@ -220,7 +225,7 @@ def open_experiment(root, *, kind: str, settings, config_file, sources: Iterable
         StoreError: as :meth:`Store.open`.
     """
     store = Store.open(root, kind=kind, config_hash=canonical_hash(settings),
-                       info={"config": str(config_file)})
+                       info={"config": str(config_file)}, force=force)
     return store, numbers_hash(settings, sources=sources)
 
 
@@ -250,8 +255,12 @@ class Store:
 
     @classmethod
     def open(cls, root, *, kind: str, config_hash: str, info: dict | None = None,
-             resume: bool = False) -> "Store":
+             resume: bool = False, force: bool = False) -> "Store":
         """Open (or create) the store of one configuration in ``root``.
+
+        A store of another configuration (or kind) that holds no results yet (a run that
+        failed before its first part: only its manifest) is taken over; one that holds
+        results is refused unless ``force``, which deletes them.
 
         Args:
             root: the output folder.
@@ -260,32 +269,50 @@ class Store:
                 without code versions: a code change recomputes parts, it does not make
                 the folder another configuration's).
             info: written into a new manifest beside ``kind`` and ``config_hash``.
-            resume: require an existing store (refuse to start afresh).
+            resume: require an existing store of this configuration (refuse to start
+                afresh).
+            force: replace the results of another configuration (or kind) in ``root``.
+                A folder that is not a store is never deleted.
 
         Raises:
             StoreError: the folder holds another configuration's results (or another
-                kind), exists and is not a store, has an unreadable manifest, or
-                ``resume`` finds nothing; or the manifest cannot be written.
+                kind's) and ``force`` is not set, exists and is not a store, has an
+                unreadable manifest (without ``force``), or ``resume`` finds nothing; or
+                the manifest cannot be written.
         """
         root = Path(root)
         manifest = root / MANIFEST
         if manifest.is_file():
-            old = cls._read_manifest(manifest)
-            if old.get("kind", kind) != kind:
+            try:
+                old = cls._read_manifest(manifest)
+            except StoreError:
+                if not force:
+                    raise
+                old = {}
+            same = old.get("kind", kind) == kind and old.get("config_hash") == config_hash
+            if same:
+                return cls(root, kind, config_hash, created=False)
+            if resume:
+                raise StoreError(f"{root}: holds another configuration's results; nothing of "
+                                 "this configuration to resume (run without --resume)")
+            if _holds_results(root) and not force:
+                if old.get("kind", kind) != kind:
+                    what = f"`mtm {old['kind']}`, not of `mtm {kind}`"
+                else:
+                    what = (f"a different configuration (hash {str(old.get('config_hash'))[:12]}"
+                            f", this one {config_hash[:12]})")
                 raise StoreError(
-                    f"{root}: holds the results of `mtm {old['kind']}`, not of `mtm {kind}`; "
-                    f"choose another output folder with --out or delete {root}")
-            if old.get("config_hash") != config_hash:
-                raise StoreError(
-                    f"{root}: holds the results of a different configuration (hash "
-                    f"{str(old.get('config_hash'))[:12]}, this one {config_hash[:12]}); "
-                    f"choose another output folder with --out or delete {root}")
-            return cls(root, kind, config_hash, created=False)
-        if resume:
-            raise StoreError(f"{root}: nothing to resume (no {MANIFEST}); run without --resume")
-        if root.exists() and (not root.is_dir() or any(root.iterdir())):
-            raise StoreError(f"{root}: exists and is not a {kind} folder (it has no {MANIFEST}); "
-                             "choose another output folder with --out")
+                    f"{root}: holds the results of {what}; run again with --force to "
+                    f"replace them, or choose another output folder with --out")
+            _clear(root)
+        else:
+            if resume:
+                raise StoreError(f"{root}: nothing to resume (no {MANIFEST}); run without "
+                                 "--resume")
+            if root.exists() and (not root.is_dir() or any(
+                    p.name != PROCESSES for p in root.iterdir())):
+                raise StoreError(f"{root}: exists and is not a {kind} folder (it has no "
+                                 f"{MANIFEST}); choose another output folder with --out")
         write_bytes(manifest, json_bytes({"kind": kind, "config_hash": config_hash,
                                           **(info or {})}))
         return cls(root, kind, config_hash, created=True)
@@ -302,20 +329,36 @@ class Store:
                              "choose another output folder with --out") from None
 
     @classmethod
-    def await_open(cls, root, *, kind: str, config_hash: str, timeout_s: float = 600.0,
+    def await_open(cls, root, *, kind: str, config_hash: str,
+                   check: Callable[[], None] = lambda: None, timeout_s: float = 600.0,
                    poll_s: float = 0.2) -> "Store":
         """For the processes other than 0 of a multi-process run: wait until process 0
-        has created (or accepted) the store, then open it."""
+        has made ``root`` the store of ``config_hash``, then open it.
+
+        Args:
+            check: called while waiting; raises to stop (e.g. process 0 failed).
+            timeout_s: the longest wait.
+
+        Raises:
+            StoreError: from ``check``, or nothing after ``timeout_s`` seconds.
+        """
         import time
 
         manifest = Path(root) / MANIFEST
         deadline = time.monotonic() + timeout_s
-        while not manifest.is_file():
+        while True:
+            if manifest.is_file():
+                try:
+                    ours = cls._read_manifest(manifest).get("config_hash") == config_hash
+                except StoreError:
+                    ours = False  # being written, or process 0 replaces it
+                if ours:
+                    return cls.open(root, kind=kind, config_hash=config_hash, resume=True)
+            check()
             if time.monotonic() > deadline:
-                raise StoreError(f"{root}: process 0 did not create {MANIFEST} within "
-                                 f"{timeout_s:.0f} s")
+                raise StoreError(f"{root}: process 0 did not make it the folder of this "
+                                 f"configuration within {timeout_s:.0f} s")
             time.sleep(poll_s)
-        return cls.open(root, kind=kind, config_hash=config_hash, resume=True)
 
     # ------------------------------------------------------------------ paths and writes
 
@@ -389,17 +432,77 @@ class Store:
             except OSError as exc:
                 raise _write_error(p, exc) from None
 
-    def clean_temporary(self, folder: str | Path = ".") -> None:
-        """Delete temporary files that an interrupted writer left in ``folder`` (call only
-        when this process is the folder's one writer)."""
-        base = self.path(folder)
-        for pattern_dir in (base, self._record_path(Path(folder) / "x").parent):
-            if pattern_dir.is_dir():
-                for stale in pattern_dir.glob(".*.tmp*"):
-                    try:
-                        stale.unlink()
-                    except OSError:
-                        pass
+    def clean_temporary(self, folder: str | Path = ".", *, skip: Iterable[str] = ()) -> None:
+        """Delete the temporary files that interrupted writers left in ``folder`` and below
+        (and in their records), except in the top-level folders ``skip`` (written by other
+        processes now) and those of a writer that still runs on this machine."""
+        skip = set(skip)
+        for base in (self.path(folder), self._record_path(Path(folder) / "x").parent):
+            if not base.is_dir():
+                continue
+            for stale in base.rglob(".*.tmp*"):
+                top = stale.relative_to(self.root).parts
+                if top and (top[0] in skip or (top[0] == RECORDS and len(top) > 1
+                                               and top[1] in skip)):
+                    continue
+                pid = stale.name.rsplit(".tmp", 1)[-1]
+                if pid.isdigit() and int(pid) != os.getpid() and _running(int(pid)):
+                    continue
+                try:
+                    stale.unlink()
+                except OSError:
+                    pass
+
+    def remove_processes(self) -> None:
+        """Delete the status files of a multi-process run that finished."""
+        import shutil
+
+        shutil.rmtree(self.path(PROCESSES), ignore_errors=True)
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def _holds_results(root: Path) -> bool:
+    """Whether a store folder holds any data file (beyond its manifest, records,
+    temporary files and the processes' status files)."""
+    for dirpath, dirs, files in os.walk(root):
+        rel = Path(dirpath).relative_to(root)
+        if rel.parts[:1] in ((RECORDS,), (PROCESSES,)):
+            dirs.clear()
+            continue
+        if any(not (rel == Path(".") and f == MANIFEST) and not _temporary(f) for f in files):
+            return True
+    return False
+
+
+def _temporary(name: str) -> bool:
+    return name.startswith(".") and ".tmp" in name
+
+
+def _clear(root: Path) -> None:
+    """Delete everything in a store folder (it has a manifest: it is the store's), but the
+    status files of the processes that share it now."""
+    import shutil
+
+    for entry in root.iterdir():
+        if entry.name == PROCESSES:
+            continue
+        try:
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+        except OSError as exc:
+            raise _write_error(entry, exc) from None
 
 
 def _jsonable(value):

@@ -10,8 +10,9 @@ import pytest
 import yaml
 
 import mtm_jax
-from mtm_jax.tools import cli
 from mtm_jax.data import lasa_shapes
+from mtm_jax.tools import cli
+from mtm_jax.tools.config import Int, Model
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -126,21 +127,46 @@ def test_cache_dir_default_and_override(monkeypatch, tmp_path):
     assert cli.cache_dir() == tmp_path / "mine"
 
 
+class FakeConfig(Model):
+    """The configuration of the fake experiment below."""
+
+    n: Int(ge=1)
+
+
+def fake_experiment(monkeypatch, tmp_path, run, n=1):
+    """Register ``mtm fake CONFIG`` (module ``fake_experiment`` with ``run``); returns the
+    path of a config with ``n``."""
+    fake = types.ModuleType("fake_experiment")
+    fake.run = run
+    monkeypatch.setitem(sys.modules, "fake_experiment", fake)
+    monkeypatch.setattr(cli, "EXPERIMENTS", tuple(e for e in cli.EXPERIMENTS if e.name != "fake") + (
+        cli.Experiment("fake", "fake_experiment", "a fake", f"{__name__}:FakeConfig"),))
+    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
+    path = tmp_path / "fake.yaml"
+    path.write_text(f"n: {n}\n")
+    return str(path)
+
+
 def test_experiment_commands_delegate(capsys, monkeypatch, tmp_path):
     calls = []
-    fake = types.ModuleType("experiments.dilemma")
-    fake.run = lambda config_path, out_dir: calls.append((config_path, out_dir)) or tmp_path
-    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
-    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
-    code, out, _ = run_main(capsys, "dilemma", "conf.yaml", "--out", "there")
-    assert code == 0 and calls == [("conf.yaml", "there")]
+    conf = fake_experiment(monkeypatch, tmp_path,
+                           lambda config_path, out_dir: calls.append((config_path, out_dir)) or tmp_path)
+    code, out, _ = run_main(capsys, "fake", conf, "--out", "there")
+    assert code == 0 and calls == [(conf, "there")]
     assert out.strip() == f"results in {tmp_path}"
-    code, _, _ = run_main(capsys, "dilemma", "conf.yaml")
-    assert calls[-1] == ("conf.yaml", None)
+    code, _, _ = run_main(capsys, "fake", conf)
+    assert calls[-1] == (conf, None)
+    # --force reaches a run that takes it, and is refused by one that does not
+    code, _, err = run_main(capsys, "fake", conf, "--force")
+    assert code == 2 and "--force: fake_experiment.run cannot replace" in err
+    forced = []
+    fake_experiment(monkeypatch, tmp_path, lambda c, o, *, force=False: forced.append(force) or tmp_path)
+    assert run_main(capsys, "fake", conf, "--force")[0] == 0 and forced == [True]
 
 
-def test_experiment_errors_are_clean(capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "experiments.adaptation", None)  # import fails
+def test_experiment_errors_are_clean(capsys, monkeypatch, tmp_path):
+    for name in ("experiments.adaptation", "experiments.adaptation.config"):
+        monkeypatch.setitem(sys.modules, name, None)  # import fails
     code, _, err = run_main(capsys, "adapt", "conf.yaml")
     assert code == 2 and "experiments.adaptation is not available" in err
     assert "Traceback" not in err
@@ -150,13 +176,30 @@ def test_experiment_errors_are_clean(capsys, monkeypatch):
     def bad_run(config_path, out_dir):
         raise ConfigError(config_path, "experiment.trials", "expected an integer >= 1, got 0")
 
-    fake = types.ModuleType("experiments.dilemma")
-    fake.run = bad_run
-    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
-    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
-    code, _, err = run_main(capsys, "dilemma", "d.yaml")
+    conf = fake_experiment(monkeypatch, tmp_path, bad_run)
+    code, _, err = run_main(capsys, "fake", conf)
     assert code == 2
-    assert err == "mtm dilemma: error: d.yaml: experiment.trials: expected an integer >= 1, got 0\n"
+    assert err == f"mtm fake: error: {conf}: experiment.trials: expected an integer >= 1, got 0\n"
+    # the configuration is checked before the experiment runs (or is imported)
+    conf = fake_experiment(monkeypatch, tmp_path, bad_run, n=0)
+    code, _, err = run_main(capsys, "fake", conf)
+    assert err == f"mtm fake: error: {conf}: n: expected an integer >= 1, got 0\n"
+
+    def failing_run(config_path, out_dir):  # a check of the computation: one line, exit 2
+        raise ValueError("goal: (0.3, 2.0) is outside the arm's reach;\nmove it closer")
+
+    conf = fake_experiment(monkeypatch, tmp_path, failing_run)
+    code, _, err = run_main(capsys, "fake", conf)
+    assert code == 2
+    assert err == (f"mtm fake: error: {conf}: goal: (0.3, 2.0) is outside the arm's reach; "
+                   "move it closer\n")
+
+    def broken_run(config_path, out_dir):  # a bug is not a user's mistake: its traceback
+        raise KeyError("oops")
+
+    conf = fake_experiment(monkeypatch, tmp_path, broken_run)
+    with pytest.raises(KeyError):
+        cli.main(["fake", conf])
 
 
 def test_version_imports_nothing_heavy():

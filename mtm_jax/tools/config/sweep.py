@@ -140,6 +140,16 @@ class SweepFile(Model):
         description="dotted key paths to lists of values; the Cartesian product gives the runs",
         json_schema_extra={"propertyNames": {"pattern": _SWEEP_KEY}})]] = None
 
+    @classmethod
+    def check_document(cls, doc: dict, file: str) -> None:
+        """Validate a sweep document: every run of its ``sweep:`` expansion, except its
+        solver's options (see :func:`validate_runs`)."""
+        validate_runs(doc, file)
+
+    @classmethod
+    def json_schema(cls) -> dict:
+        return json_schema()
+
 
 # --------------------------------------------------------------------------- runs
 
@@ -211,16 +221,15 @@ class SweepConfig:
     raw: dict = dataclasses.field(compare=False, repr=False)
 
 
-def load_config(path) -> SweepConfig:
-    """Parse and validate a sweep configuration file (schema in the module docstring).
+def validate_runs(doc: dict, file: str) -> list[tuple[tuple, SweepFile, str]]:
+    """Every run of a sweep document validated, except its solver's options:
+    ``[(params, model, suffix)]`` (``suffix`` names the run's swept values in messages).
 
     Raises:
         ConfigError: naming the file, the key path and what was expected.
     """
-    doc = load_yaml(path)
-    file = str(path)
     context = {"base_dir": Path(file).resolve().parent}
-    runs, first, models = [], None, []
+    out = []
     for params in _expand_sweep(doc, file):
         run_doc = copy.deepcopy(doc)
         for key, value in params:
@@ -229,11 +238,24 @@ def load_config(path) -> SweepConfig:
         if params:
             suffix = " (in the sweep run with " + ", ".join(
                 f"{k} = {show(v)}" for k, v in params) + ")"
-        models.append((params, validate(SweepFile, run_doc, file, context=context, suffix=suffix),
-                       suffix))
-    # Every other mistake is reported before the solvers' options are checked (which imports
-    # the solver classes, hence JAX).
-    for i, (params, model, suffix) in enumerate(models):
+        out.append((params, validate(SweepFile, run_doc, file, context=context, suffix=suffix),
+                    suffix))
+    return out
+
+
+def load_config(path) -> SweepConfig:
+    """Parse and validate a sweep configuration file (schema in the module docstring).
+
+    Every other mistake is reported before the solvers' options are checked (which imports
+    the solver classes, hence JAX).
+
+    Raises:
+        ConfigError: naming the file, the key path and what was expected.
+    """
+    doc = load_yaml(path)
+    file = str(path)
+    runs, first = [], None
+    for i, (params, model, suffix) in enumerate(validate_runs(doc, file)):
         first = first or model
         frozen = tuple((k, _freeze(v)) for k, v in params)
         solver = validate_solver(model.solver, file, suffix=suffix)
@@ -322,4 +344,5 @@ __all__ = [
     "SweepFile",
     "json_schema",
     "load_config",
+    "validate_runs",
 ]

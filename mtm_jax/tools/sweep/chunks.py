@@ -146,6 +146,14 @@ class RunChunks:
     def drop_x(self, k: int) -> None:
         self.store.remove(x_rel(self.run.name, k))
 
+    def drop_covered_x(self) -> None:
+        """Delete the ``.x.npy`` of every chunk whose shapes' trajectory files verify (a
+        chunk recomputed, or solved again by a concurrent run, after they were written)."""
+        for k in range(self.plan.n_chunks):
+            if self.store.path(x_rel(self.run.name, k)).is_file() and \
+                    all(self.trajectory_ok(i) for i in self.shapes_of(k)):
+                self.drop_x(k)
+
 
 # ----------------------------------------------------------------------------- solving
 
@@ -200,11 +208,13 @@ _WHY = {PartState.CORRUPT: "failed verification (bytes differ from the sha256 in
 
 
 def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], ChunkSolver],
-                 file: str, progress, log, rank: int = 0, world: int = 1) -> int:
+                 file: str, progress, log, rank: int = 0, world: int = 1,
+                 poll: Callable[[], None] = lambda: None) -> int:
     """Solve the run's unfinished chunks ``k`` owned by this process (``k % world ==
     rank``), writing each as it finishes; returns the number of finished chunks reused.
 
-    ``chunk_solver`` may be a callable that builds it (only called if there is work)."""
+    ``chunk_solver`` may be a callable that builds it (only called if there is work);
+    ``poll`` is called after each chunk (it raises to stop, e.g. another process died)."""
     run, qs, plan = chunks.run, chunks.qs, chunks.plan
     group, starts, goals = qs.flat()
     t, dim = qs.demos.shape[2:]
@@ -220,7 +230,7 @@ def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], Chu
         a, b = plan.bounds(k)
         if st is PartState.OK:
             reused += 1
-            progress.update(b - a)
+            progress.skip(b - a)
             continue
         if st in bad:
             bad[st].append(k)
@@ -245,6 +255,7 @@ def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], Chu
         started = (k, a, b, _dispatch(run, flat, idx, solver, file))
         if pending is not None:
             _finish(chunks, pending, progress)
+            poll()
         pending = started
     if pending is not None:
         _finish(chunks, pending, progress)
@@ -258,20 +269,27 @@ def _finish(chunks: RunChunks, pending, progress) -> None:
     progress.update(b - a)
 
 
-def wait_for_chunks(chunks: RunChunks, world: int, progress, log, poll_s: float = 1.0,
-                    stall_s: float = 3600.0) -> None:
+def wait_for_chunks(chunks: RunChunks, processes, progress, log, poll_s: float = 0.5,
+                    grace_s: float = 10.0) -> None:
     """Process 0 of a multi-process sweep: wait until every chunk of the other processes
     is written and verifies.
 
+    Args:
+        processes: the :class:`~.distribute.Processes` of the sweep.
+        grace_s: how long a process that says it is done may still miss chunks (a shared
+            file system shows files late) before that is an error.
+
     Raises:
-        StoreError: no new chunk arrived for ``stall_s`` seconds (another process died or
-            never started): names the missing chunks and the processes that own them.
+        PeerError: a process that owns missing chunks stopped, failed, runs another
+            configuration or never started, or finished without them.
     """
     import time
 
+    from mtm_jax.tools.sweep.distribute import PeerError
+
+    world = processes.world
     missing = [k for k in range(chunks.plan.n_chunks) if not owns(k, 0, world)]
-    told = False
-    last_news = time.monotonic()
+    told, done_since = False, {}
     while missing:
         still = []
         for k in missing:
@@ -280,20 +298,26 @@ def wait_for_chunks(chunks: RunChunks, world: int, progress, log, poll_s: float 
                 progress.update(b - a)
             else:
                 still.append(k)
-        if len(still) < len(missing):
-            last_news = time.monotonic()
         missing = still
-        if missing:
-            if time.monotonic() - last_news > stall_s:
-                owners = sorted({k % world for k in missing})
-                raise StoreError(
-                    f"{chunks.run.name}: no chunk arrived for {stall_s:.0f} s; still missing "
-                    f"{len(missing)} chunks (first {missing[:5]}) of processes {owners}: did "
-                    "they stop? Rerun them with the same command (finished chunks are kept)")
-            if not told:
-                log(f"{chunks.run.name}: waiting for {len(missing)} chunks of the other processes")
-                told = True
-            time.sleep(poll_s)
+        if not missing:
+            break
+        owners = sorted({k % world for k in missing})
+        processes.check(owners)
+        for r in owners:
+            rec = processes.status(r) or {}
+            if rec.get("state") == "done":
+                since = done_since.setdefault(r, time.monotonic())
+                if time.monotonic() - since > grace_s:
+                    mine = [k for k in missing if k % world == r]
+                    raise PeerError(
+                        f"process {r} finished without {len(mine)} of its chunks (first "
+                        f"{mine[:5]}: missing or failing verification); the finished chunks "
+                        "are kept: run the same command again to complete the sweep")
+        if not told:
+            log(f"{chunks.run.name}: waiting for {len(missing)} chunks of processes {owners}")
+            told = True
+        time.sleep(poll_s)
+
 
 __all__ = ["METRICS", "RunChunks", "chunk_metrics", "run_numbers", "solve_chunks",
            "trajectory_rel", "wait_for_chunks"]

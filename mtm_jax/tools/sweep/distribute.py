@@ -5,17 +5,32 @@
   compiles once.
 - :class:`ChunkSolver` shards each chunk over the local JAX devices along the query axis (a
   1-D :class:`jax.sharding.Mesh`), padded to a multiple of the device count.
-- Across machines (``jax.distributed.initialize()``, ``mtm sweep --distributed``), process
-  ``rank`` of ``world`` solves the chunks ``k`` with ``k % world == rank`` into one output
-  folder on a shared file system (:func:`owns`); process 0 waits for the others' chunks
-  and writes the outputs.
+- Across machines (``mtm sweep --distributed``), process ``rank`` of ``world`` solves the
+  chunks ``k`` with ``k % world == rank`` into one output folder on a shared file system
+  (:func:`owns`); process 0 waits for the others' chunks and writes the outputs. The chunks
+  are independent, so the processes need no collective and no network: they meet in the
+  folder (:class:`Processes`). Each keeps a status file in ``.processes/`` (its state, its
+  configuration's hash, a heartbeat), and checks the others' between chunks: a process
+  that stopped (its pid is gone, or no heartbeat for ``peer_timeout``), failed (its error
+  is in its file), runs another configuration, or never started ends the others with one
+  :class:`PeerError` naming it. Finished chunks are kept: a rerun with any number of
+  processes completes the sweep. (JAX's own distributed runtime aborts every process,
+  from C++, when one dies: it is not used.)
 """
 
 from __future__ import annotations
 
+import json
+import os
+import socket
+import threading
+import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+
+from mtm_jax.tools.store import PROCESSES, StoreError, json_bytes, write_bytes
 
 
 class Plan(NamedTuple):
@@ -44,11 +59,167 @@ def plan(chunk_size: int, n_queries: int, n_devices: int) -> Plan:
     return Plan(size, padded, -(-n_queries // size), n_queries)
 
 
-def process() -> tuple[int, int]:
-    """``(rank, world)``: this process's index and the number of JAX processes."""
-    import jax
+class PeerError(StoreError):
+    """Another process of a multi-process sweep stopped, failed, runs another
+    configuration or never started. The message names it and says that the finished
+    chunks are kept."""
 
-    return jax.process_index(), jax.process_count()
+
+_KEPT = ("the finished chunks are kept: run the same command again (on every process, or "
+         "once without --distributed) to complete the sweep")
+
+
+class Processes:
+    """This process's place among the processes of one sweep, and their status files.
+
+    Args:
+        rank: this process's index, ``0 .. world - 1``.
+        world: the number of processes.
+        peer_timeout: seconds without a heartbeat (from another machine) before a process
+            counts as stopped, and since this process started before a process that left
+            no status counts as never started.
+        beat_s: seconds between this process's heartbeats.
+    """
+
+    def __init__(self, rank: int, world: int, peer_timeout: float = 120.0, beat_s: float = 1.0):
+        if not (isinstance(world, int) and world >= 1 and isinstance(rank, int)
+                and 0 <= rank < world):
+            raise StoreError(f"--process-id {rank} / --num-processes {world}: expected "
+                             "0 <= process id < number of processes")
+        self.rank, self.world = rank, world
+        self.peer_timeout, self.beat_s = float(peer_timeout), float(beat_s)
+        self.started = time.time()
+        self.host, self.pid = socket.gethostname(), os.getpid()
+        self.root: Path | None = None
+        self.config_hash = ""
+        self._state = {"state": "running", "error": None}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @classmethod
+    def detect(cls, num_processes: int | None, process_id: int | None,
+               peer_timeout: float = 120.0) -> "Processes":
+        """From ``--num-processes`` and ``--process-id``, else from SLURM
+        (``SLURM_NTASKS``, ``SLURM_PROCID``), Open MPI (``OMPI_COMM_WORLD_SIZE``,
+        ``OMPI_COMM_WORLD_RANK``) or PMI (``PMI_SIZE``, ``PMI_RANK``)."""
+        if num_processes is None and process_id is None:
+            for size, rank in (("SLURM_NTASKS", "SLURM_PROCID"),
+                               ("OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK"),
+                               ("PMI_SIZE", "PMI_RANK")):
+                if size in os.environ and rank in os.environ:
+                    try:
+                        return cls(int(os.environ[rank]), int(os.environ[size]), peer_timeout)
+                    except ValueError:
+                        pass
+        if num_processes is None or process_id is None:
+            raise StoreError("--distributed: give --num-processes and --process-id (or run "
+                             "under SLURM or Open MPI, which set them)")
+        return cls(process_id, num_processes, peer_timeout)
+
+    # ------------------------------------------------------------------ this process
+
+    def _file(self, rank: int) -> Path:
+        assert self.root is not None
+        return self.root / PROCESSES / f"{rank}.json"
+
+    def _write(self) -> None:
+        record = {"rank": self.rank, "world": self.world, "pid": self.pid, "host": self.host,
+                  "started": self.started, "beat": time.time(),
+                  "config_hash": self.config_hash, **self._state}
+        try:
+            write_bytes(self._file(self.rank), json_bytes(record))
+        except StoreError:
+            pass  # a folder that cannot be written fails the run itself, with its message
+
+    def join(self, root, config_hash: str) -> None:
+        """Announce this process in ``root`` and keep its heartbeat until :meth:`leave`."""
+        self.root, self.config_hash = Path(root), config_hash
+        self._write()
+
+        def beat():
+            while not self._stop.wait(self.beat_s):
+                self._write()
+
+        self._thread = threading.Thread(target=beat, name="mtm-heartbeat", daemon=True)
+        self._thread.start()
+
+    def leave(self, error: BaseException | None = None) -> None:
+        """Stop the heartbeat; record ``done``, or ``failed`` with the error's message."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self.root is None:
+            return
+        if error is None:
+            self._state = {"state": "done", "error": None}
+        else:
+            text = " ".join(str(error).split()) or type(error).__name__
+            self._state = {"state": "failed", "error": text}
+        self._write()
+
+    # ------------------------------------------------------------------ the others
+
+    def status(self, rank: int) -> dict | None:
+        """The status file of process ``rank`` (None if missing or unreadable)."""
+        try:
+            rec = json.loads(self._file(rank).read_text())
+            return rec if isinstance(rec, dict) else None
+        except (OSError, ValueError, UnicodeDecodeError):
+            return None
+
+    def problem(self, rank: int) -> str | None:
+        """What is wrong with process ``rank``, or None (running, done, or not started
+        yet within ``peer_timeout``)."""
+        rec = self.status(rank)
+        now = time.time()
+        if rec is None or float(rec.get("beat", 0)) < self.started - 5.0:  # none, or older
+            if now - self.started > self.peer_timeout:
+                return (f"process {rank} never started (no status in {self.root / PROCESSES} "
+                        f"after {self.peer_timeout:.0f} s)")
+            return None
+        if rec.get("state") == "failed":
+            return f"process {rank} failed: {rec.get('error')}"
+        if rec.get("config_hash") != self.config_hash or rec.get("world") != self.world:
+            return (f"process {rank} runs another configuration (hash "
+                    f"{str(rec.get('config_hash'))[:12]} with {rec.get('world')} processes; "
+                    f"this one {self.config_hash[:12]} with {self.world}): give every process "
+                    "the same configuration file and --num-processes")
+        if rec.get("state") == "done":
+            return None
+        if rec.get("host") == self.host and not _alive(int(rec.get("pid", -1))):
+            return f"process {rank} stopped (its pid {rec.get('pid')} on {self.host} is gone)"
+        if now - float(rec.get("beat", 0)) > self.peer_timeout:
+            return (f"process {rank} stopped (no heartbeat from {rec.get('host')} for "
+                    f"{now - float(rec['beat']):.0f} s)")
+        return None
+
+    def check(self, ranks=None) -> None:
+        """Raise :class:`PeerError` for the first of ``ranks`` (default: every other
+        process for process 0, process 0 for the others) that stopped, failed, runs
+        another configuration or never started."""
+        if self.world == 1 or self.root is None:
+            return
+        ranks = (range(1, self.world) if self.rank == 0 else (0,)) if ranks is None else ranks
+        for r in ranks:
+            if r != self.rank and (why := self.problem(r)) is not None:
+                raise PeerError(f"{why}; {_KEPT}")
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` of this machine runs (a zombie, killed but not yet reaped
+    by its parent, does not)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # Linux: the state is the field after the parenthesized command name
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def owns(k: int, rank: int, world: int) -> bool:
@@ -122,4 +293,4 @@ class ChunkSolver:
         return type(parts[0])(*fields)
 
 
-__all__ = ["ChunkSolver", "Plan", "owns", "plan", "process"]
+__all__ = ["ChunkSolver", "PeerError", "Plan", "Processes", "owns", "plan"]

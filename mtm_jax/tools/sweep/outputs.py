@@ -5,6 +5,7 @@ Table columns: ``run``, one column per swept key (e.g. ``bounds.relative_width``
 requested endpoint), ``cost`` (J of eq. (2)), ``start_error`` = ``|x_0 - start|``,
 ``goal_error`` = ``|x_{T-1} - goal|``, ``max_violation``, ``converged``, ``iterations``,
 ``status`` (a :class:`mtm_jax.Status` code; ``converged`` is ``status == 0``),
+``status_name`` (its name: ``SUCCESS``, ``MAX_STEPS``, ...),
 ``kkt_residual`` (from :class:`mtm_jax.MorphResult`), ``bounds_active`` (the unbounded
 reproduction violates the bounds in this dimension) and ``samples_on_bound`` (samples of
 the solution that lie exactly on a bound, endpoints excluded).
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mtm_jax.results import status_counts
+from mtm_jax.tools.report import status_counts, status_names
 from mtm_jax.tools.config import FigureSpec, OutputSpec
 from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
@@ -169,6 +170,8 @@ def table_columns(run, qs, per_query) -> dict[str, np.ndarray]:
     cols["goal"] = qs.goals.reshape(-1)
     for m in METRICS:
         cols[m] = per_query[m].reshape(-1)
+        if m == "status":
+            cols["status_name"] = status_names(cols[m])
     return cols
 
 

@@ -23,7 +23,10 @@ Output folder::
     figures/<run>/overview.png, figures/<run>/<shape>.png
     summary.json                   config echo, versions, device, wall time, disk use,
                                    aggregates, the outputs' sha256
-    .records/                      sha256 and numbers hash of every resumable file
+    .records/                      sha256 and numbers hash of every resumable file and of
+                                   summary.json (an edited summary, table or figure is
+                                   found by a rerun, which writes the outputs again)
+    .processes/                    status files of a multi-process sweep (while it runs)
 
 Disk use is dominated by the trajectories: ``8 x queries x T x D`` bytes in float64 (the
 LASA sweep: 21,000 x 1000 x 2 x 8 = 336 MB), half that with ``output.dtype: float32``;
@@ -42,10 +45,17 @@ from mtm_jax.tools import report
 from mtm_jax.tools.config import SweepConfig, load_config
 from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.progress import Interrupted, Progress
-from mtm_jax.tools.store import Store, StoreError, canonical_hash, sha256_file
+from mtm_jax.tools.store import (
+    PartState,
+    Store,
+    StoreError,
+    canonical_hash,
+    json_bytes,
+    sha256_file,
+)
 from mtm_jax.tools.sweep.bounds import check_feasible
 from mtm_jax.tools.sweep.chunks import RunChunks, run_numbers, solve_chunks, wait_for_chunks
-from mtm_jax.tools.sweep.distribute import ChunkSolver, plan, process
+from mtm_jax.tools.sweep.distribute import ChunkSolver, PeerError, Processes, plan
 from mtm_jax.tools.sweep.outputs import (
     aggregate,
     join_tables,
@@ -55,6 +65,8 @@ from mtm_jax.tools.sweep.outputs import (
     write_run_outputs,
 )
 from mtm_jax.tools.sweep.queries import build_queries
+
+SUMMARY = "summary.json"
 
 
 class SweepResult(NamedTuple):
@@ -77,21 +89,33 @@ def _output_settings(cfg: SweepConfig) -> dict:
             "figures": cfg.figures.model_dump(mode="json")}
 
 
-def _complete(store: Store, cfg: SweepConfig, digest: str, all_chunks) -> dict | None:
-    """The stored summary if every output is present, verifies and is of these settings."""
-    summary = store.read_json("summary.json")
-    if not isinstance(summary, dict) or summary.get("sweep_hash") != digest or \
-            summary.get("output_settings") != _output_settings(cfg):
+def _summary_identity(cfg: SweepConfig, digest: str, all_chunks) -> str:
+    """What ``summary.json`` was written from (the numbers hash of its record)."""
+    return canonical_hash({"sweep": digest, "output_settings": _output_settings(cfg),
+                           "numbers": {c.run.name: c.numbers for c in all_chunks}})
+
+
+def _complete(store: Store, cfg: SweepConfig, digest: str, all_chunks, log) -> dict | None:
+    """The stored summary if every output is present, verifies and is of these settings;
+    else None, with a note where an output was there but changed (edited or damaged)."""
+    state = store.check(SUMMARY, numbers=_summary_identity(cfg, digest, all_chunks))
+    if state is PartState.MISSING or state is PartState.STALE:
         return None
-    try:
-        for rel, sha in summary.get("outputs", {}).items():
-            if sha256_file(store.path(rel)) != sha:
-                return None
-    except OSError:
+    summary = store.read_json(SUMMARY)
+    if state is PartState.CORRUPT or not isinstance(summary, dict):
+        log(f"{cfg.name}: {SUMMARY} does not match its checksum (edited or damaged): writing "
+            "the outputs again")
         return None
-    for chunks in all_chunks:
-        if summary.get("numbers", {}).get(chunks.run.name) != chunks.numbers:
+    for rel, sha in summary.get("outputs", {}).items():
+        try:
+            same = sha256_file(store.path(rel)) == sha
+        except OSError:
             return None
+        if not same:
+            log(f"{cfg.name}: {rel} does not match its checksum in {SUMMARY} (edited or "
+                "damaged): writing the outputs again")
+            return None
+    for chunks in all_chunks:
         if cfg.output.trajectories and not all(chunks.trajectory_ok(i)
                                                for i in range(len(chunks.qs.shapes))):
             return None
@@ -113,8 +137,9 @@ def _disk_use(root: Path) -> dict:
     return use
 
 
-def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
-              log: Callable[[str], None] | None = None, devices=None) -> SweepResult:
+def run_sweep(config, out_dir=None, *, resume: bool = False, force: bool = False,
+              progress=None, log: Callable[[str], None] | None = None, devices=None,
+              processes: Processes | None = None) -> SweepResult:
     """Run every run of a sweep configuration and write its outputs (module docstring).
 
     Args:
@@ -123,18 +148,23 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
             working directory).
         resume: require an existing results folder of this configuration (a rerun without
             ``resume`` continues too; ``resume`` only refuses to start afresh).
+        force: replace the results of another configuration in the output folder.
         progress: ``None`` (a bar on a terminal, plain lines otherwise), ``"bar"``,
             ``"lines"``, ``"off"``, or a bool (bar / off).
         log: where to send one-line notes (default: stderr).
         devices: JAX devices to shard each chunk over (default: all local devices).
+        processes: this process's place in a multi-process sweep
+            (:class:`~mtm_jax.tools.sweep.distribute.Processes`; default: the only one).
 
     Returns:
         :class:`SweepResult`.
 
     Raises:
         ConfigError: an invalid config, or one whose queries violate its own bounds.
-        StoreError: the output folder holds another sweep or is not a results folder, or
-            a file cannot be written (read-only folder, full disk).
+        StoreError: the output folder holds another sweep (without ``force``) or is not a
+            results folder, or a file cannot be written (read-only folder, full disk).
+        PeerError: another process of a multi-process sweep stopped, failed, runs another
+            configuration or never started (the finished chunks are kept).
         Interrupted: Ctrl-C while the outputs were written (every chunk is kept).
     """
     started = time.perf_counter()
@@ -146,14 +176,32 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
         qs = build_queries(run, cfg.file)
         check_feasible(run, qs, cfg.file)
         query_sets.append(qs)
-    total = sum(qs.n_queries for qs in query_sets)
     digest = sweep_hash(cfg)
-    rank, world = process()
+    if processes is None or processes.world == 1:
+        return _run(cfg, out, query_sets, digest, started, resume, force, progress, log,
+                    devices, None)
+    processes.join(out, digest)
+    try:
+        result = _run(cfg, out, query_sets, digest, started, resume, force, progress, log,
+                      devices, processes)
+    except BaseException as exc:
+        processes.leave(exc)
+        raise
+    processes.leave()
+    return result
+
+
+def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, devices,
+         processes) -> SweepResult:
+    rank, world = (processes.rank, processes.world) if processes else (0, 1)
+    check = processes.check if processes else (lambda: None)
     info = {"sweep": cfg.name, "config": cfg.file, "runs": [r.name for r in cfg.runs]}
     if rank == 0:
-        store = Store.open(out, kind="sweep", config_hash=digest, info=info, resume=resume)
+        store = Store.open(out, kind="sweep", config_hash=digest, info=info, resume=resume,
+                           force=force)
     else:
-        store = Store.await_open(out, kind="sweep", config_hash=digest)
+        store = Store.await_open(out, kind="sweep", config_hash=digest, check=check,
+                                 timeout_s=float("inf"))
     solvers: dict = {}
 
     def chunk_solver(run):
@@ -164,6 +212,7 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
         return build
 
     n_devices = len(devices) if devices is not None else _local_device_count()
+    total = sum(qs.n_queries for qs in query_sets)
     all_chunks, solve_s, reused = [], {}, {}
     n_figures = sum(len(qs.shapes) + 1 for qs in query_sets) \
         if rank == 0 and cfg.figures.enabled and cfg.figures.per_shape else 0
@@ -175,27 +224,32 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, progress=None,
                 all_chunks.append(chunks)
                 t0 = time.perf_counter()
                 reused[run.name] = solve_chunks(chunks, chunk_solver(run), cfg.file, bar, log,
-                                                rank, world)
+                                                rank, world, poll=check)
                 if world > 1 and rank == 0:
-                    wait_for_chunks(chunks, world, bar, log)
+                    wait_for_chunks(chunks, processes, bar, log)
                 solve_s[run.name] = time.perf_counter() - t0
         if rank != 0:  # process 0 writes the outputs
+            check()  # ... if it still runs
             return SweepResult(out, None, None)
 
-        done = _complete(store, cfg, digest, all_chunks)
+        store.clean_temporary(".", skip=("chunks",) if world > 1 else ())
+        done = _complete(store, cfg, digest, all_chunks, log)
         if done is not None:
+            for chunks in all_chunks:  # copies of recomputed chunks the trajectories hold
+                chunks.drop_covered_x()
             log(f"{cfg.name}: every output in {out} is present and verifies: nothing to write")
             for r in done["runs"]:
                 r["chunks_reused"] = reused.get(r["name"], r.get("chunks_reused"))
             return SweepResult(out, store.path(done["table"]), done)
         try:
             return _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started,
-                                  progress, log, solvers, pool)
+                                  progress, log, solvers, pool, world)
         except KeyboardInterrupt:
             raise Interrupted(
                 "interrupted while writing the outputs; all "
-                f"{sum(c.plan.n_chunks for c in all_chunks)} chunks are solved and kept: run the same command again to write the table, "
-                "trajectories and figures (nothing is solved again)") from None
+                f"{sum(c.plan.n_chunks for c in all_chunks)} chunks are solved and kept: run "
+                "the same command again to write the table, trajectories and figures "
+                "(nothing is solved again)") from None
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
@@ -214,8 +268,7 @@ def _local_device_count() -> int:
 
 
 def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, progress, log,
-                   solvers, pool) -> SweepResult:
-    store.clean_temporary("trajectories")
+                   solvers, pool, world) -> SweepResult:
     runs_summary, columns, figures = [], [], []
     n_units = sum(len(c.qs.shapes) for c in all_chunks)
     with Progress(n_units, f"{cfg.name}: outputs", "shape", mode=progress) as bar:
@@ -236,15 +289,17 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
             })
             if not agg["all_converged"]:
                 log(f"warning: {run.name}: {agg['not_converged']} query-dimensions did not "
-                    "converge (column 'converged' of the table)")
+                    f"converge: {report.status_text(agg['status_counts'], exclude_success=True)}"
+                    " (columns 'status' and 'status_name' of the table)")
     table_path = report.write_table(store.path("results"), join_tables(columns), cfg.output.table)
     table_rel = table_path.relative_to(store.root).as_posix()
     outputs = {rel: sha256_file(store.path(rel)) for rel in [table_rel, *figures]}
     devices = next(iter(solvers.values())).devices if solvers else None
     dtype = cfg.output.dtype
+    store.remove_processes()  # the other processes' status files: all finished
     summary = {
         "sweep": cfg.name, "config_file": cfg.file, "config": cfg.raw, "sweep_hash": digest,
-        "versions": report.versions(), "device": report.device_info(devices),
+        "versions": report.versions(), "device": report.device_info(devices, world),
         "wall_time_s": time.perf_counter() - started, "table": table_rel,
         "figures": figures, "runs": runs_summary,
         "all_converged": all(r["all_converged"] for r in runs_summary),
@@ -260,8 +315,10 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
         "outputs": outputs,
     }
     summary["disk_bytes"] = _disk_use(store.root)
-    store.write_json("summary.json", summary)
+    # The summary is a verified part: a rerun finds an edited summary (a count, a mean).
+    store.save(SUMMARY, json_bytes(summary),
+               numbers=_summary_identity(cfg, digest, all_chunks))
     return SweepResult(store.root, table_path, summary)
 
 
-__all__ = ["StoreError", "SweepResult", "run_numbers", "run_sweep", "sweep_hash"]
+__all__ = ["PeerError", "StoreError", "SweepResult", "run_numbers", "run_sweep", "sweep_hash"]
