@@ -88,6 +88,72 @@ def test_flipped_byte_in_a_chunk_is_recomputed(tmp_path, reference):
     assert "reused 3 of 3" in "\n".join(notes) and "failed" not in "\n".join(notes)
 
 
+def test_an_edited_summary_or_table_is_found_and_rewritten(tmp_path, reference):
+    """Issue #18, item 5: every output, summary.json included, is covered by checksums."""
+    cfg, ref = reference
+    out = tmp_path / "out"
+    run_sweep(cfg, out, progress="off")
+    good = json.loads((out / "summary.json").read_text())
+    assert good["runs"][0]["not_converged"] == 0
+    text = (out / "summary.json").read_text()
+    mean = json.dumps(good["runs"][0]["cost"]["mean"])
+    edited = text.replace('"not_converged": 0', '"not_converged": 7').replace(mean, "99.0")
+    assert edited.count("99.0") >= 1 and '"not_converged": 7' in edited
+    (out / "summary.json").write_text(edited)
+    notes = []
+    again = run_sweep(cfg, out, progress="off", log=notes.append)
+    assert "summary.json does not match its checksum (edited or damaged)" in "\n".join(notes)
+    fixed = json.loads((out / "summary.json").read_text())
+    assert fixed["runs"][0]["not_converged"] == 0 and again.summary["all_converged"]
+    assert fixed["runs"][0]["cost"] == good["runs"][0]["cost"]
+    csv_text = (out / "results.csv").read_text()
+    (out / "results.csv").write_text(csv_text.replace("True", "False", 1))
+    notes.clear()
+    run_sweep(cfg, out, progress="off", log=notes.append)
+    assert "results.csv does not match its checksum in summary.json" in "\n".join(notes)
+    assert (out / "results.csv").read_text() == csv_text
+    notes.clear()
+    run_sweep(cfg, out, progress="off", log=notes.append)
+    assert "nothing to write" in "\n".join(notes)
+
+
+def _dead_pid() -> int:
+    import os
+
+    pid = 4_000_000
+    while True:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return pid
+        except PermissionError:
+            pass
+        pid += 1
+
+
+def test_no_leftovers_after_a_recomputed_chunk_or_a_killed_writer(tmp_path):
+    """Issue #19, item 9b: a chunk recomputed after its shapes' trajectory files were
+    written leaves no .x.npy copy, and temporary files of a killed writer (figures, the
+    table) go at the next run, while a running writer's stay."""
+    import os
+
+    cfg = tiny(tmp_path, figures={"enabled": True, "queries_per_demo": 1, "overview": False})
+    out = tmp_path / "out"
+    run_sweep(cfg, out, progress="off")
+    flip_byte(out / "chunks/run0/chunk_00001.npz", 0.5)  # its metrics: recomputed
+    dead, alive = _dead_pid(), os.getppid()
+    leftovers = [out / f"figures/run0/.Angle.png.tmp{dead}", out / f".results.csv.tmp{dead}",
+                 out / f".records/chunks/run0/.chunk_00001.npz.json.tmp{dead}"]
+    running = out / f"figures/run0/.Sshape.png.tmp{alive}"
+    for f in leftovers + [running]:
+        f.write_bytes(b"partial")
+    notes = []
+    run_sweep(cfg, out, progress="off", log=notes.append)
+    assert "recomputing chunk(s) 1" in "\n".join(notes)
+    assert not list((out / "chunks").rglob("*.x.npy"))
+    assert not any(f.exists() for f in leftovers) and running.exists()
+
+
 def test_flipped_byte_in_a_trajectory_file_is_recomputed(tmp_path, reference):
     cfg, ref = reference
     out = tmp_path / "out"
@@ -263,6 +329,30 @@ def test_store_part_states(tmp_path):
         Store.open(tmp_path / "s", kind="j", config_hash="h")
 
 
+def test_a_store_without_results_never_blocks(tmp_path):
+    """Issue #19, item 2: a run that failed before its first result (only its manifest,
+    perhaps a record or a temporary file) leaves a folder that another configuration takes
+    over; one with results is refused unless forced, which deletes only the store's files."""
+    root = tmp_path / "s"
+    first = Store.open(root, kind="k", config_hash="h1")
+    (root / ".records" / "parts").mkdir(parents=True)
+    (root / ".records" / "parts" / "a.bin.json").write_text("{}")  # killed after the record
+    (root / "parts").mkdir()
+    (root / "parts" / ".a.bin.tmp99999999").write_bytes(b"partial")
+    assert first.created
+    second = Store.open(root, kind="j", config_hash="h2")  # another kind, too
+    assert second.created and json.loads((root / "manifest.json").read_text())["config_hash"] == "h2"
+    assert not (root / "parts").exists()
+    second.save("parts/a.bin", b"data", numbers="n")
+    with pytest.raises(StoreError, match=r"holds the results of a different configuration .* "
+                                         r"run again with --force to replace them"):
+        Store.open(root, kind="j", config_hash="h3")
+    assert (root / "parts/a.bin").read_bytes() == b"data"
+    third = Store.open(root, kind="j", config_hash="h3", force=True)
+    assert third.created and not (root / "parts").exists()
+    assert third.check("parts/a.bin", numbers="n") is PartState.MISSING
+
+
 DILEMMA = """\
 data: {shapes: [Angle], demos: 1, resample: 30}
 queries: {count: 1, seed: 3}
@@ -295,12 +385,19 @@ def test_experiments_refuse_another_configuration(tmp_path, capsys, monkeypatch,
     err = capsys.readouterr().err
     assert f"mtm {command}: error: {out}: holds the results of a different configuration" in err
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert "run again with --force to replace them" in err
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("x")
     assert cli.main([command, str(a), "--out", str(tmp_path / "mine")]) == 2
     assert "exists and is not a" in capsys.readouterr().err
-    # the same configuration reuses its parts
+    assert cli.main([command, str(a), "--out", str(tmp_path / "mine"), "--force"]) == 2
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "x"  # not ours: never deleted
+    # the same configuration reuses its parts; --force replaces another's results
     assert cli.main([command, str(a), "--out", str(out)]) == 0
+    assert cli.main([command, str(b), "--out", str(out), "--force"]) == 0
+    assert json.loads((out / "manifest.json").read_text())["config"] == str(b)
+    a_parts = {p.name for p in before if p.parent.name == "parts"}
+    assert a_parts and a_parts.isdisjoint(p.name for p in (out / "parts").iterdir())
 
 
 def test_a_corrupted_dilemma_part_is_recomputed(tmp_path, capsys):

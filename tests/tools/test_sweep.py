@@ -339,25 +339,32 @@ def test_a_swept_parameter_expands_to_runs_in_one_table(tmp_path):
         assert (tmp_path / "o" / "trajectories" / run / "Angle.npz").is_file()
 
 
+def _sweep_process(cfg, out, rank, *extra):
+    """``mtm sweep CONFIG --out OUT --distributed`` as process ``rank`` of 2 (a subprocess)."""
+    cmd = [sys.executable, "-m", "mtm_jax.tools", "sweep", str(cfg), "--out", str(out),
+           "--distributed", "--num-processes", "2", "--process-id", str(rank), *extra]
+    return subprocess.Popen(cmd, env=_env(JAX_PLATFORMS="cpu"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _one_line_error(err: str, *parts: str) -> None:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert lines and lines[-1].startswith("mtm sweep: error: "), err
+    assert "Traceback" not in err and all(p in lines[-1] for p in parts), err
+
+
 def test_two_processes_split_the_chunks_and_match_one(finished, cpu_reference, tmp_path):
-    import socket
+    from mtm_jax.tools.sweep.distribute import Processes
 
     cfg, _ = finished
-    with socket.socket() as sock:
-        sock.bind(("localhost", 0))
-        port = sock.getsockname()[1]
     out = tmp_path / "two"
-    cmd = [sys.executable, "-m", "mtm_jax.tools", "sweep", str(cfg), "--out", str(out), "--distributed",
-           "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id"]
-    env = _env(JAX_PLATFORMS="cpu", MTM_JAX_CACHE_DIR=str(tmp_path / "cache"))
-    procs = [subprocess.Popen(cmd + [str(i)], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for i in (0, 1)]
-    logs = [p.communicate(timeout=300) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], logs
-    assert "process 0 writes the outputs" in logs[1][0]
-    assert "results in" in logs[0][0]
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["device"]["process_count"] == 2
+    other = _sweep_process(cfg, out, 1)  # process 1 through the CLI, process 0 here
+    result = run_sweep(cfg, out, progress="off", processes=Processes(0, 2))
+    log = other.communicate(timeout=300)
+    assert other.returncode == 0, log
+    assert "process 1: finished its chunks" in log[0] and "process 0 writes the outputs" in log[0]
+    assert result.summary["device"]["process_count"] == 2
+    assert not (out / ".processes").exists()
     two = read_table(out / "results.csv")
     for key, col in read_table(cpu_reference / "results.csv").items():
         np.testing.assert_array_equal(two[key], col, err_msg=key)
@@ -367,24 +374,85 @@ def test_two_processes_split_the_chunks_and_match_one(finished, cpu_reference, t
             np.load(cpu_reference / f"trajectories/run0/{shape}.npz")["x"])
 
 
-def test_waiting_for_other_processes_ends_when_they_stall():
-    """Process 0 of a distributed sweep does not wait forever for a process that died."""
-    from types import SimpleNamespace
+def test_a_process_that_stops_ends_the_other_with_one_line(tmp_path):
+    """Issue #18, item 6: process 1 killed while process 0 runs, and process 0 killed while
+    process 1 runs: the other ends with one error naming it (no C++ abort, no hang), the
+    finished chunks are kept, and one process completes the sweep into the folder,
+    identical to a sweep of one process."""
+    import threading
 
-    from mtm_jax.tools.store import PartState
-    from mtm_jax.tools.sweep.chunks import wait_for_chunks
+    from mtm_jax.tools.sweep.distribute import PeerError, Processes
 
-    arrived = {1}
-    chunks = SimpleNamespace(
-        plan=SimpleNamespace(n_chunks=6, bounds=lambda k: (10 * k, 10 * k + 10)),
-        run=SimpleNamespace(name="run0"),
-        state=lambda k: PartState.OK if k in arrived else PartState.MISSING)
-    done = []
-    with pytest.raises(StoreError, match=r"run0: no chunk arrived for 0 s; still missing 2 "
-                                         r"chunks \(first \[3, 5\]\) of processes \[1\]"):
-        wait_for_chunks(chunks, 2, SimpleNamespace(update=done.append), lambda m: None,
-                        poll_s=0.01, stall_s=0.05)
-    assert done == [10]  # chunk 1 arrived and was counted
+    cfg = tiny(tmp_path, queries__count=25, chunk_size=1, figures={"enabled": False})
+    out, chunks = tmp_path / "out", tmp_path / "out" / "chunks" / "run0"
+    one = _sweep_process(cfg, out, 1)
+
+    def kill_after_its_first_chunk():
+        deadline = time.monotonic() + 120
+        while not (chunks / "chunk_00001.npz").exists() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        one.kill()
+        one.wait()
+
+    killer = threading.Thread(target=kill_after_its_first_chunk)
+    killer.start()
+    with pytest.raises(PeerError, match=r"^process 1 stopped \(its pid \d+ on .* is gone\); "
+                                        r"the finished chunks are kept: run the same command"):
+        run_sweep(cfg, out, progress="off", processes=Processes(0, 2))
+    killer.join()
+    kept = {p.name for p in chunks.glob("chunk_*.npz")}
+    assert {"chunk_00000.npz", "chunk_00001.npz"} <= kept and len(kept) < 100
+
+    zero = _sweep_process(cfg, out, 0)  # now process 0 is killed while process 1 runs
+    status = out / ".processes" / "0.json"
+    started = time.time()
+    while not (status.exists() and json.loads(status.read_text())["beat"] > started):
+        assert zero.poll() is None, zero.communicate()
+        time.sleep(0.01)
+
+    def kill_zero_after_a_chunk_of_one():
+        before = len(list(chunks.glob("chunk_*.npz")))
+        deadline = time.monotonic() + 120
+        while len(list(chunks.glob("chunk_*.npz"))) == before and time.monotonic() < deadline:
+            time.sleep(0.005)
+        zero.kill()
+        zero.wait()
+
+    killer = threading.Thread(target=kill_zero_after_a_chunk_of_one)
+    killer.start()
+    with pytest.raises(PeerError, match=r"^process 0 stopped \(its pid \d+ on .* is gone\); "
+                                        r"the finished chunks are kept"):
+        run_sweep(cfg, out, progress="off", processes=Processes(1, 2))
+    killer.join()
+
+    rerun = run_sweep(cfg, out, progress="off")  # one process completes the sweep
+    assert 0 < rerun.summary["runs"][0]["chunks_reused"] < 100
+    whole = run_sweep(cfg, tmp_path / "whole", progress="off")
+    for key, col in read_table(whole.table).items():
+        np.testing.assert_array_equal(read_table(rerun.table)[key], col, err_msg=key)
+
+
+def test_a_process_that_never_starts_or_runs_another_config(finished, tmp_path):
+    """Issue #18, item 6: without process 1, process 0 stops after --peer-timeout; with
+    process 1 given another configuration, both stop at once, each naming the other."""
+    from mtm_jax.tools.sweep.distribute import PeerError, Processes
+
+    cfg, _ = finished
+    t0 = time.monotonic()
+    with pytest.raises(PeerError, match=r"^process 1 never started \(no status in .*\.processes "
+                                        r"after 1 s\); the finished chunks are kept"):
+        run_sweep(cfg, tmp_path / "alone", progress="off", processes=Processes(0, 2, peer_timeout=1.0))
+    assert time.monotonic() - t0 < 60
+    assert (tmp_path / "alone/chunks/run0/chunk_00000.npz").is_file()  # its own, kept
+
+    other = tiny(tmp_path, "other.yaml", queries__seed=8)
+    one = _sweep_process(other, tmp_path / "mixed", 1)
+    with pytest.raises(PeerError, match=r"^process 1 runs another configuration \(hash \w+ with 2 "
+                                        r"processes; this one \w+ with 2\)"):
+        run_sweep(cfg, tmp_path / "mixed", progress="off", processes=Processes(0, 2))
+    _, err = one.communicate(timeout=120)
+    assert one.returncode == 2
+    _one_line_error(err, "process 0 runs another configuration", "finished chunks are kept")
 
 
 @pytest.mark.parametrize("bounds", [{"kind": "band", "relative_width": 0.5},

@@ -311,8 +311,7 @@ def wait_for_chunks(chunks: RunChunks, processes, progress, log, poll_s: float =
                     mine = [k for k in missing if k % world == r]
                     raise PeerError(
                         f"process {r} finished without {len(mine)} of its chunks (first "
-                        f"{mine[:5]}: missing or failing verification); the finished chunks "
-                        "are kept: run the same command again to complete the sweep")
+                        f"{mine[:5]}: missing or failing verification)")
         if not told:
             log(f"{chunks.run.name}: waiting for {len(missing)} chunks of processes {owners}")
             told = True

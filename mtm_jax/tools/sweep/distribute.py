@@ -61,8 +61,12 @@ def plan(chunk_size: int, n_queries: int, n_devices: int) -> Plan:
 
 class PeerError(StoreError):
     """Another process of a multi-process sweep stopped, failed, runs another
-    configuration or never started. The message names it and says that the finished
-    chunks are kept."""
+    configuration or never started. The message names it (``why``) and says that the
+    finished chunks are kept."""
+
+    def __init__(self, why: str):
+        super().__init__(f"{why}; {_KEPT}")
+        self.why = why
 
 
 _KEPT = ("the finished chunks are kept: run the same command again (on every process, or "
@@ -153,9 +157,17 @@ class Processes:
         if error is None:
             self._state = {"state": "done", "error": None}
         else:
-            text = " ".join(str(error).split()) or type(error).__name__
+            text = getattr(error, "why", None) or " ".join(str(error).split()) or \
+                type(error).__name__
             self._state = {"state": "failed", "error": text}
         self._write()
+
+    def clear(self) -> None:
+        """Delete every status file (process 0, once the sweep is complete)."""
+        import shutil
+
+        if self.root is not None:
+            shutil.rmtree(self.root / PROCESSES, ignore_errors=True)
 
     # ------------------------------------------------------------------ the others
 
@@ -177,13 +189,13 @@ class Processes:
                 return (f"process {rank} never started (no status in {self.root / PROCESSES} "
                         f"after {self.peer_timeout:.0f} s)")
             return None
-        if rec.get("state") == "failed":
-            return f"process {rank} failed: {rec.get('error')}"
         if rec.get("config_hash") != self.config_hash or rec.get("world") != self.world:
             return (f"process {rank} runs another configuration (hash "
                     f"{str(rec.get('config_hash'))[:12]} with {rec.get('world')} processes; "
                     f"this one {self.config_hash[:12]} with {self.world}): give every process "
                     "the same configuration file and --num-processes")
+        if rec.get("state") == "failed":
+            return f"process {rank} failed: {rec.get('error')}"
         if rec.get("state") == "done":
             return None
         if rec.get("host") == self.host and not _alive(int(rec.get("pid", -1))):
@@ -192,6 +204,17 @@ class Processes:
             return (f"process {rank} stopped (no heartbeat from {rec.get('host')} for "
                     f"{now - float(rec['beat']):.0f} s)")
         return None
+
+    def seen(self, rank: int) -> bool:
+        """Whether process ``rank`` has shown itself since this process started."""
+        rec = self.status(rank)
+        return rec is not None and float(rec.get("beat", 0)) >= self.started - 5.0
+
+    def wait_for(self, rank: int, poll_s: float = 0.2) -> None:
+        """Wait until process ``rank`` has shown itself (:meth:`check` ends the wait)."""
+        while not self.seen(rank):
+            self.check([rank])
+            time.sleep(poll_s)
 
     def check(self, ranks=None) -> None:
         """Raise :class:`PeerError` for the first of ``ranks`` (default: every other
@@ -202,7 +225,7 @@ class Processes:
         ranks = (range(1, self.world) if self.rank == 0 else (0,)) if ranks is None else ranks
         for r in ranks:
             if r != self.rank and (why := self.problem(r)) is not None:
-                raise PeerError(f"{why}; {_KEPT}")
+                raise PeerError(why)
 
 
 def _alive(pid: int) -> bool:

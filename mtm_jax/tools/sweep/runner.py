@@ -188,6 +188,8 @@ def run_sweep(config, out_dir=None, *, resume: bool = False, force: bool = False
         processes.leave(exc)
         raise
     processes.leave()
+    if processes.rank == 0:  # every process finished: their status files go
+        processes.clear()
     return result
 
 
@@ -228,8 +230,9 @@ def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, de
                 if world > 1 and rank == 0:
                     wait_for_chunks(chunks, processes, bar, log)
                 solve_s[run.name] = time.perf_counter() - t0
-        if rank != 0:  # process 0 writes the outputs
-            check()  # ... if it still runs
+        if rank != 0:  # process 0 writes the outputs, if it runs
+            processes.wait_for(0)
+            check()
             return SweepResult(out, None, None)
 
         store.clean_temporary(".", skip=("chunks",) if world > 1 else ())
@@ -296,7 +299,8 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
     outputs = {rel: sha256_file(store.path(rel)) for rel in [table_rel, *figures]}
     devices = next(iter(solvers.values())).devices if solvers else None
     dtype = cfg.output.dtype
-    store.remove_processes()  # the other processes' status files: all finished
+    if world == 1:
+        store.remove_processes()  # status files of an earlier multi-process run
     summary = {
         "sweep": cfg.name, "config_file": cfg.file, "config": cfg.raw, "sweep_hash": digest,
         "versions": report.versions(), "device": report.device_info(devices, world),
