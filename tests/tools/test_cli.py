@@ -6,6 +6,7 @@ import sys
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -268,3 +269,42 @@ def test_progress_on_a_terminal_is_a_bar():
     with Progress(3, "job", "step", stream=log, mode="off") as p:
         p.update(3)
     assert log.getvalue().count("\n") == 1
+
+
+def test_the_time_left_leaves_out_compiling_and_reused_chunks(monkeypatch):
+    """Issue #19, item 5: a first chunk of 31 s (compiling) then chunks of 1 s: the first
+    line says there is no estimate yet, the next ones estimate from the solve rate only
+    (the old estimate, elapsed x left / done, said ~5000 s), and reused chunks add no rate."""
+    import io
+
+    from mtm_jax.tools import progress
+
+    now = [0.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    log = io.StringIO()
+    p = progress.Progress(21000, "lasa", "query", mode="lines", every_s=0.0, stream=log)
+    for t, n, work in ((31.0, 128, True),    # compiled and solved the first chunk
+                       (32.0, 128, True),    # one more chunk in 1 s
+                       (32.5, 1024, False),  # finished chunks reused
+                       (33.0, 128, True)):
+        now[0] = t
+        p.update(n) if work else p.skip(n)
+    lines = log.getvalue().splitlines()
+    assert lines[0] == "lasa: 128/21000 queries (1%), 31 s, the first part included compiling (no estimate yet)"
+    assert lines[1] == f"lasa: 256/21000 queries (1%), 32 s, about {(21000 - 256) / 128:.0f} s left"
+    # 256 queries solved in the 2 s after the first chunk; the 1024 reused ones are not a rate
+    assert lines[3] == f"lasa: 1408/21000 queries (7%), 33 s, about {(21000 - 1408) / 128:.0f} s left"
+
+
+def test_status_codes_read_as_names():
+    """Issue #19, item 4: names in tables and logs, codes kept in the files."""
+    from mtm_jax.results import Status
+    from mtm_jax.tools import report
+
+    codes = np.array([[0, 1], [1, 7]])
+    np.testing.assert_array_equal(report.status_names(codes),
+                                  [["SUCCESS", "MAX_STEPS"], ["MAX_STEPS", "INFEASIBLE"]])
+    counts = report.status_counts(codes)
+    assert counts == {"MAX_STEPS": 2, "INFEASIBLE": 1, "SUCCESS": 1}
+    assert report.status_text(counts, exclude_success=True) == "2 Status.MAX_STEPS, 1 Status.INFEASIBLE"
+    assert all(name in Status.__members__ for name in counts)

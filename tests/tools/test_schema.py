@@ -11,11 +11,7 @@ import jsonschema
 import numpy as np
 import pytest
 import yaml
-from pydantic import TypeAdapter
 
-from experiments.adaptation.config import AdaptConfig
-from experiments.dilemma.config import DilemmaConfig
-from experiments.execution.config import ExecutionConfig
 from mtm_jax.tools import cli
 from mtm_jax.tools.config import ConfigError, load_config
 from mtm_jax.tools.config.solver import solver_classes
@@ -71,17 +67,44 @@ def test_a_misspelled_key_is_rejected_by_the_schema_and_the_models(schema, tmp_p
         assert not jsonschema.Draft202012Validator(schema).is_valid({**doc, **bad}), bad
 
 
-def test_experiment_configs_validate_against_their_models_schemas():
+def schema_of(command: str) -> dict:
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert cli.main(["schema", command]) == 0
+    return json.loads(buf.getvalue())
+
+
+def test_every_command_has_a_schema_that_its_shipped_configs_validate_against():
+    """Issue #19, item 7: `mtm schema COMMAND` for every command, checked by jsonschema."""
     broken = {"adapt": {"figures": {"shapez": 1}}, "dilemma": {"lte": {"wieght": 1.0}},
-              "execute": {"demo": {"shpe": "Sshape"}}}
-    for kind, schema in (("dilemma", DilemmaConfig.model_json_schema()),
-                         ("adapt", TypeAdapter(AdaptConfig).json_schema()),
-                         ("execute", TypeAdapter(ExecutionConfig).json_schema())):
+              "execute": {"demo": {"shpe": "Sshape"}}, "template": {"fit": {"stpes": 3}}}
+    assert set(cli.configs()) == {"sweep", *broken}
+    for kind in broken:
+        schema = schema_of(kind)
+        jsonschema.Draft202012Validator.check_schema(schema)
+        assert schema["title"] == f"mtm {kind} configuration"
         validator = jsonschema.Draft202012Validator(schema)
         for path in configs_of(kind):
             doc = yaml.safe_load(path.read_text())
             assert not list(validator.iter_errors(doc)), path.name
             assert not validator.is_valid(dict(doc, **broken[kind])), path.name
+
+
+@pytest.mark.parametrize("command, config, meant", [
+    ("execute", "quickstart.yaml", "sweep"), ("execute", "fig6a_obstacles.yaml", "adapt"),
+    ("sweep", "fig8b_goal_move.yaml", "execute"), ("adapt", "dilemma.yaml", "dilemma"),
+    ("dilemma", "template_fit.yaml", "template"),
+])
+def test_a_config_of_another_command_says_which(capsys, command, config, meant):
+    """Issue #19, item 7: not "experiment: missing required key" but the command to run."""
+    path = CONFIGS / config
+    assert cli.main([command, str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"mtm {command}: error: {path}: is a configuration for `mtm {meant}` (run "
+                   f"`mtm {meant} {path}`), not for `mtm {command}`\n")
 
 
 def test_solver_options_are_the_solver_classes_fields(schema):
@@ -111,6 +134,14 @@ def test_exact_method_and_block_size_run_from_yaml(tmp_path):
     solver = cfg.runs[0].solver.build()
     assert (solver.method, solver.block_size) == ("active_set", 64)
     res = run_sweep(path, progress="off")
+    # status codes in the table, their names beside them (issue #19, item 4)
+    import mtm_jax
+
+    with open(res.table, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert all(r["status_name"] == mtm_jax.Status(int(r["status"])).name for r in rows)
+    counts = res.summary["runs"][0]["status_counts"]
+    assert sum(counts.values()) == len(rows) and set(counts) <= {m.name for m in mtm_jax.Status}
     doc["solver"] = {"name": "exact"}
     path.write_text(yaml.safe_dump(doc))
     ref = run_sweep(path, tmp_path / "ref", progress="off")
