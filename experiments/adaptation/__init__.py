@@ -7,7 +7,7 @@ configuration models.
 
 Outputs, in a results store (:mod:`mtm_jax.tools.store`; another configuration's folder is
 refused): ``results.csv`` (one row per query), ``summary.json`` (status counts,
-distributions, timings, versions, the parsed configuration), ``fig6a.png`` / ``fig6b.png``.
+distributions, timings, versions, the parsed configuration), ``fig6a.png`` / ``fig6b.png`` (or ``.pdf``, ``.svg``: ``figures.format``).
 The solved arrays are a verified part, ``parts/<experiment>.<digest>.npz``, so a rerun with
 the same configuration reuses them.
 
@@ -23,8 +23,7 @@ from experiments.adaptation.config import ObstaclesConfig, PerturbationConfig
 
 # experiment -> (its module, its figure); the modules are imported by run (not here: a
 # configuration is checked without importing JAX)
-_EXPERIMENTS = {"obstacles": ("obstacles", "fig6a.png"),
-                "perturbation": ("perturbation", "fig6b.png")}
+_EXPERIMENTS = {"obstacles": ("obstacles", "fig6a"), "perturbation": ("perturbation", "fig6b")}
 
 
 def load_config(path) -> ObstaclesConfig | PerturbationConfig:
@@ -62,7 +61,8 @@ def run(config_path: str, out_dir: str | None = None, *, force: bool = False) ->
     from mtm_jax.tools.store import PartState, open_experiment
 
     cfg = load_config(config_path)
-    name, figure_name = _EXPERIMENTS[cfg.experiment]
+    name, figure = _EXPERIMENTS[cfg.experiment]
+    figure_name = cfg.figures.file(figure)
     module = importlib.import_module(f"experiments.adaptation.{name}")
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     store, numbers = open_experiment(out, kind="adapt", settings=cfg.settings(),

@@ -9,6 +9,7 @@ from typing import Annotated, Literal, Optional
 from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_validator
 
 from mtm_jax.tools.config import (
+    FigureFiles,
     Float,
     Floats,
     Int,
@@ -60,7 +61,7 @@ class Queries(QueryBox):
     goal_offset: Float(ge=0.0, description="mm: half-width of the new goal's box") = 3.0
 
 
-class Figures(Model):
+class Figures(FigureFiles):
     shapes: Int(ge=0, description="panels: the first query of the first k shapes; 0: none") = 6
 
 

@@ -138,7 +138,7 @@ def figure(cfg: ObstaclesConfig, r: dict, path: Path) -> None:
     labels += ["obstacle", "safe radius (Alg. 2)"]
     fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8,
                title="the first query of each shape", title_fontsize=8)
-    save_figure(fig, path, tight=True)
+    save_figure(fig, path, dpi=cfg.figures.dpi, tight=True)
 
 
 __all__ = ["compute", "figure", "obstacles_on_path", "rows"]

@@ -120,7 +120,7 @@ def figure(cfg: PerturbationConfig, r: dict, path: Path) -> None:
     labels.append("new goal(s)")
     fig.legend(handles, labels, loc="lower center", ncol=6, fontsize=8,
                title="the first query of each shape", title_fontsize=8)
-    save_figure(fig, path, tight=True)
+    save_figure(fig, path, dpi=cfg.figures.dpi, tight=True)
 
 
 __all__ = ["compute", "figure", "rows"]

@@ -20,7 +20,7 @@ Every trajectory is scored with :func:`mtm_jax.metrics.evaluate`. Modules: :mod:
 - ``summary.md``: median and 90th percentile of every metric per method setting, over the
   queries every setting could run, and findings stated from those numbers;
 - ``pareto.png``: median goal error against median shape error, one point per DMP tau;
-- ``overlay.png``: Fig. 4-style paths for a few shapes;
+- ``overlay.png``: Fig. 4-style paths for a few shapes (``plots.format``: ``.pdf``, ``.svg``);
 - ``run.json``: timings, versions, the parsed configuration.
 
 Each finished shape is a verified part under ``parts/``, so an interrupted run resumes
@@ -114,11 +114,12 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None,
     t_compute = time.perf_counter() - t0
     report.write_table(store.path("results"), report.columns_of(rows), "csv")
     table, n_common, n_total = summarize(rows, cfg)
-    report.log("dilemma: writing pareto.png" + (
-        f" and overlay.png ({len(cfg.plots.overlay_shapes)} shapes)" if cfg.plots.overlay_shapes else ""))
-    pareto_plot(table, cfg, store.path("pareto.png"))
+    pareto, overlay = cfg.plots.file("pareto"), cfg.plots.file("overlay")
+    report.log(f"dilemma: writing {pareto}" + (
+        f" and {overlay} ({len(cfg.plots.overlay_shapes)} shapes)" if cfg.plots.overlay_shapes else ""))
+    pareto_plot(table, cfg, store.path(pareto))
     if cfg.plots.overlay_shapes:
-        overlay_plot(cfg, store.path("overlay.png"))
+        overlay_plot(cfg, store.path(overlay))
     seconds = time.perf_counter() - t0
     store.write_bytes("summary.md", summary_markdown(table, n_common, n_total, cfg, seconds,
                                                      len(cfg.data.shapes) - computed).encode())

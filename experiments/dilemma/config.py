@@ -8,6 +8,7 @@ from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_va
 
 from mtm_jax.tools.config import (
     Choice,
+    FigureFiles,
     Float,
     Int,
     LasaData,
@@ -85,7 +86,7 @@ class Lte(Model):
     weight: Float(gt=0.0, description="soft start/goal constraint weight")
 
 
-class Plots(Model):
+class Plots(FigureFiles):
     overlay_shapes: tuple[Str, ...] = ()
     pareto_metric: Choice("frechet", "dtw", "area", "sea") = "frechet"
 

@@ -42,7 +42,7 @@ def pareto_plot(table, cfg: DilemmaConfig, path: Path) -> None:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    save_figure(fig, path)
+    save_figure(fig, path, dpi=cfg.plots.dpi)
 
 
 def overlay_plot(cfg: DilemmaConfig, path: Path) -> None:
@@ -120,7 +120,7 @@ def overlay_plot(cfg: DilemmaConfig, path: Path) -> None:
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle("Demo 0 and its first new start/goal: MTM, LTE and DMP (horizon = the "
                  "demo's duration)", fontsize=10)
-    save_figure(fig, path)
+    save_figure(fig, path, dpi=cfg.plots.dpi)
 
 
 __all__ = ["overlay_plot", "pareto_plot"]

@@ -7,7 +7,8 @@ results store (:mod:`mtm_jax.tools.store`; another configuration's folder is ref
   shape's range) of every method, and whether every morph was certified;
 - ``summary.json``: medians and means per method, how often the fitted template beats each
   baseline, the training loss before and after the fit, timings and versions;
-- ``errors.png``: the error distributions; ``example.png``: one shape's templates.
+- ``errors.png``: the error distributions; ``example.png``: one shape's templates
+  (``figures.format``: ``.pdf``, ``.svg``; ``figures.dpi``).
 
 Each group of shapes is a verified part under ``parts/``, so an interrupted run resumes.
 Run it with ``mtm template CONFIG [--out DIR]`` or ``python -m experiments.template CONFIG``.
@@ -67,7 +68,7 @@ def _plots(rows: dict, example: dict, cfg, store) -> None:
     ax.set_ylabel("held-out RMS error / shape range")
     ax.set_title(f"Leave-one-out on {len(set(rows['shape']))} LASA shapes "
                  f"({len(rows['shape'])} folds)")
-    report.save_figure(fig, store.path("errors.png"), tight=True)
+    report.save_figure(fig, store.path(cfg.figures.file("errors")), dpi=cfg.figures.dpi, tight=True)
     folds = lasa_folds([example["shape"][0]], samples=cfg.data.resample)
     fig, ax = plt.subplots(figsize=(6, 5))
     for demo in np.concatenate([folds.train[0], folds.held_out[:1]]):
@@ -85,7 +86,8 @@ def _plots(rows: dict, example: dict, cfg, store) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{example['shape'][0]}: templates of the fold that holds out demo 0")
-    report.save_figure(fig, store.path("example.png"), tight=True)
+    report.save_figure(fig, store.path(cfg.figures.file("example")), dpi=cfg.figures.dpi,
+                       tight=True)
 
 
 def run(config_path: str, out_dir: str | None = None, *, progress=None,
@@ -135,7 +137,7 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None,
         table[f"error_{m.replace(' ', '_')}"] = rows[f"error_{m.replace(' ', '_')}"].tolist()
     table["certified"] = rows["certified"].tolist()
     report.write_table(store.path("results"), table, "csv")
-    report.log("template: writing errors.png and example.png")
+    report.log(f"template: writing {cfg.figures.file('errors')} and {cfg.figures.file('example')}")
     _plots(rows, parts[0], cfg, store)
     fitted = rows["error_fitted"]
     summary = {

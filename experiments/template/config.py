@@ -6,7 +6,7 @@ from typing import Optional
 
 from pydantic import Field, PrivateAttr
 
-from mtm_jax.tools.config import Float, Int, LasaData, Model, OutputDir, Str
+from mtm_jax.tools.config import FigureFiles, Float, Int, LasaData, Model, OutputDir, Str
 from mtm_jax.tools.store import canonical_hash
 
 
@@ -24,6 +24,7 @@ class TemplateConfig(Model):
     name: Optional[Str] = None
     data: Data = Field(default_factory=Data)
     fit: Fit = Field(default_factory=Fit)
+    figures: FigureFiles = Field(default_factory=FigureFiles)
     output: OutputDir = Field(default_factory=OutputDir)
 
     _file: str = PrivateAttr("")
@@ -33,8 +34,8 @@ class TemplateConfig(Model):
         return self.output.folder(self.name or "template_fit")
 
     def settings(self) -> dict:
-        """What changes the results (not the name or the output folder)."""
-        return self.model_dump(mode="json", exclude={"name", "output"})
+        """What changes the results (not the name, the figures or the output folder)."""
+        return self.model_dump(mode="json", exclude={"name", "figures", "output"})
 
     def digest(self) -> str:
         return canonical_hash(self.settings())[:16]

@@ -118,13 +118,33 @@ def pyplot():
     return plt
 
 
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
 def save_figure(fig, path: str | Path, *, dpi: int = 110, tight: bool = False) -> Path:
-    """Save ``fig`` as PNG atomically and close it; returns the path."""
+    """Save ``fig`` atomically in the format of ``path``'s suffix (``.png``, ``.pdf`` or
+    ``.svg``; ``dpi`` sets the resolution of a PNG and of the rasterized parts of the
+    others) and close it; returns the path."""
+    fmt = Path(path).suffix.lower().lstrip(".")
     try:
+        if fmt not in FIGURE_FORMATS:
+            raise ValueError(f"path: expected a figure file ending in "
+                             f"{', '.join('.' + f for f in FIGURE_FORMATS)}, got {path}")
         kw = {"bbox_inches": "tight"} if tight else {}
-        return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, **kw))
+        # a fixed date in PDF/SVG metadata: the same figure gives the same bytes
+        meta = {"Creator": "mtm-jax", **({"CreationDate": None} if fmt == "pdf" else
+                                         {"Date": None} if fmt == "svg" else {})}
+        return write_atomic(path, lambda f: fig.savefig(f, format=fmt, dpi=dpi,
+                                                        metadata=meta, **kw))
     finally:
         pyplot().close(fig)
+
+
+def quantity(value: float, unit: str = "", digits: int = 3) -> str:
+    """``value`` with ``digits`` significant digits and its unit (``"1.23e-06 mm"``,
+    ``"0.0421 mm"``), for figures and logs: ``f"{v:.4f}"`` prints small errors as 0."""
+    text = f"{value:.{digits}g}"
+    return f"{text} {unit}" if unit else text
 
 
 def write_summary(path: str | Path, summary: dict) -> Path:
@@ -166,8 +186,10 @@ __all__ = [
     "columns_of",
     "csv_bytes",
     "device_info",
+    "FIGURE_FORMATS",
     "log",
     "pyplot",
+    "quantity",
     "read_csv",
     "save_figure",
     "status_counts",

@@ -453,6 +453,21 @@ class Store:
                 except OSError:
                     pass
 
+    def prune(self, folder: str | Path, keep: Iterable[str]) -> None:
+        """Delete the files in ``folder`` and below that are not in ``keep`` (paths
+        relative to the store): outputs of earlier settings (figures of another format,
+        of shapes no longer in the run)."""
+        keep = {Path(k).as_posix() for k in keep}
+        base = self.path(folder)
+        if not base.is_dir():
+            return
+        for path in base.rglob("*"):
+            if path.is_file() and path.relative_to(self.root).as_posix() not in keep:
+                try:
+                    path.unlink()
+                except OSError as exc:
+                    raise _write_error(path, exc) from None
+
     def remove_processes(self) -> None:
         """Delete the status files of a multi-process run that finished."""
         import shutil

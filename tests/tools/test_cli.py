@@ -214,6 +214,35 @@ def test_version_imports_nothing_heavy():
     assert proc.stdout.splitlines() == [f"mtm-jax {mtm_jax.__version__}", "[]"]
 
 
+def test_config_errors_and_datasets_do_not_import_jax(tmp_path):
+    """Issue #19, item 8: a mistake in a config (any command's) and `mtm datasets` are
+    answered before JAX (or scipy, matplotlib) is imported."""
+    bad_sweep = tmp_path / "s.yaml"
+    bad_sweep.write_text(yaml.safe_dump({
+        "dataset": {"source": "lasa", "shapes": ["Angle"]}, "output": {"dir": "x"},
+        "queries": {"kind": "random", "count": 0, "seed": 0, "start_offset": 1, "goal_offset": 1}}))
+    bad_dilemma = tmp_path / "d.yaml"
+    bad_dilemma.write_text(DILEMMA.replace("lte:", "lt:"))
+    code = ("import io, sys, contextlib\nfrom mtm_jax.tools import cli\nout = []\n"
+            f"for argv in (['datasets'], ['sweep', {str(bad_sweep)!r}], "
+            f"['dilemma', {str(bad_dilemma)!r}], ['template', {str(bad_dilemma)!r}]):\n"
+            "    err = io.StringIO()\n"
+            "    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):\n"
+            "        out.append((cli.main(argv), err.getvalue().strip()))\n"
+            "print(out)\n"
+            "print([m for m in ('jax', 'scipy', 'matplotlib') if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    results, heavy = proc.stdout.splitlines()
+    assert heavy == "[]", proc.stdout
+    (c0, e0), (c1, e1), (c2, e2), (c3, e3) = eval(results)  # noqa: S307 - our own repr
+    assert c0 == 0 and e0 == ""
+    assert c1 == 2 and e1 == f"mtm sweep: error: {bad_sweep}: queries.count: expected an integer >= 1, got 0"
+    assert c2 == 2 and e2.startswith(f"mtm dilemma: error: {bad_dilemma}: lt: unknown key")
+    assert c3 == 2 and "is a configuration for" not in e3 and e3.startswith("mtm template: error: ")
+
+
 DILEMMA = """\
 data: {shapes: [Angle], demos: 1, resample: 30}
 queries: {count: 1, seed: 3}

@@ -478,3 +478,52 @@ def test_a_band_contains_its_start_and_goal_exactly(tmp_path, bounds):
     assert res.converged.all()
     np.testing.assert_array_equal(res.x[:, 0], starts)
     np.testing.assert_array_equal(res.x[:, -1], goals)
+
+
+def test_figures_in_pdf_or_svg_at_a_dpi(tmp_path):
+    """Issue #19, item 6: the figures' format and dpi are options; a change of format
+    replaces the figures of the old one."""
+    out = tmp_path / "o"
+    cfg = tiny(tmp_path, figures={"format": "svg", "dpi": 40, "queries_per_demo": 1})
+    res = run_sweep(cfg, out, progress="off")
+    assert sorted(res.summary["figures"]) == ["figures/run0/Angle.svg", "figures/run0/Sshape.svg",
+                                              "figures/run0/overview.svg"]
+    assert (out / "figures/run0/Angle.svg").read_text().lstrip().startswith("<?xml")
+    cfg = tiny(tmp_path, figures={"format": "pdf", "queries_per_demo": 1})
+    res = run_sweep(cfg, out, progress="off")
+    assert (out / "figures/run0/overview.pdf").read_bytes()[:5] == b"%PDF-"
+    assert sorted(p.suffix for p in (out / "figures/run0").iterdir()) == [".pdf"] * 3
+    from mtm_jax.tools import report
+
+    sizes = []
+    for dpi in (50, 100):
+        fig = report.pyplot().figure(figsize=(2, 1))
+        path = report.save_figure(fig, tmp_path / f"f{dpi}.png", dpi=dpi)
+        sizes.append(tuple(int.from_bytes(path.read_bytes()[i:i + 4], "big") for i in (16, 20)))
+    assert sizes == [(100, 50), (200, 100)]  # PNG width and height in pixels
+
+
+def test_the_band_of_every_reproduction_shown_is_drawn():
+    """Issue #19, item 6: bounds of the second and third reproductions of a demo are
+    drawn too (they were drawn for the first only, so the others seemed to leave them)."""
+    from matplotlib.collections import PolyCollection
+
+    from mtm_jax.tools import report
+    from mtm_jax.tools.sweep.figures import ShapePanel, _draw_plane
+
+    t = 20
+    s = np.linspace(0, 1, t)[:, None]
+    demo = np.hstack([s, np.sin(3 * s)])[None]                      # (1, T, 2)
+    shift = np.array([0.0, 5.0, 10.0])[:, None, None]               # three reproductions
+    x = (demo + shift * [1.0, 0.0])[None]                           # (1, 3, T, 2)
+    bounds = (x - 0.1, x + 0.1)
+    panel = ShapePanel("s", demo, x, x[:, :, 0], x[:, :, -1], bounds)
+    fig, ax = report.pyplot().subplots()
+    _draw_plane(ax, panel, demos=[0])
+    (boxes,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    corners = np.concatenate([p.vertices for p in boxes.get_paths()])
+    for k in range(3):  # each reproduction's start lies in a drawn box
+        start = x[0, k, 0]
+        assert np.any(np.all(np.abs(corners - start) <= 0.1 + 1e-12, axis=1)), k
+    assert corners[:, 0].max() >= 11.0 - 1e-9
+    report.pyplot().close(fig)

@@ -40,6 +40,7 @@ from mtm_jax.tools.config.bounds import (
 from mtm_jax.tools.config.dataset import Demos, FileDataset, LasaData, LasaDataset, SineDataset
 from mtm_jax.tools.config.queries import ExplicitQueries, GridQueries, QueryBox, RandomQueries
 from mtm_jax.tools.config.sweep import (
+    FigureFiles,
     FigureSpec,
     OutputDir,
     OutputSpec,
@@ -58,6 +59,7 @@ __all__ = [
     "ConfigError",
     "Demos",
     "ExplicitQueries",
+    "FigureFiles",
     "FigureSpec",
     "FileDataset",
     "Float",

@@ -39,7 +39,7 @@ last chunk is padded, so one compilation serves a whole run). The default, 128, 
 store trajectories in half the space: relative rounding error <= 2**-24, stated in
 ``summary.json``), ``table`` (``auto``: Parquet if pyarrow is installed else CSV,
 ``parquet``, ``csv``). ``figures``: ``enabled``, ``overview``, ``per_shape``,
-``queries_per_demo``.
+``queries_per_demo``, ``format`` (``png``, ``pdf``, ``svg``), ``dpi``.
 
 ``sweep``: a mapping from dotted key paths to lists of values, e.g.
 ``{dataset.resample: [250, 1000], bounds.relative_width: [0.3, 0.6]}``; the Cartesian
@@ -114,7 +114,20 @@ class OutputSpec(Model):
         return v
 
 
-class FigureSpec(Model):
+class FigureFiles(Model):
+    """How a command writes its figures (the block every figures section shares)."""
+
+    format: Choice("png", "pdf", "svg", description="file format of the figures") = "png"
+    dpi: Int(ge=10, le=2400, description="dots per inch (PNG; rasterized parts of PDF/SVG)") = 110
+
+    def file(self, stem: str) -> str:
+        """``stem.format``."""
+        return f"{stem}.{self.format}"
+
+
+class FigureSpec(FigureFiles):
+    """``figures:`` of a sweep: which figures, and how they are written."""
+
     enabled: Bool = True
     overview: Bool = True
     per_shape: Bool = True
@@ -335,6 +348,7 @@ def json_schema() -> dict:
 
 
 __all__ = [
+    "FigureFiles",
     "FigureSpec",
     "OutputDir",
     "OutputSpec",

@@ -1,11 +1,12 @@
 """Figures of a sweep run in the style of the paper's Fig. 5 (and Fig. 2 for 1-D demos).
 
 Demos are blue, their reproductions for new start/goal pairs red; circles mark starts and
-stars goals (blue: the demo's, red: the new ones). In the plane, the bounds of each demo's
-first reproduction (drawn thicker) are the union of its per-sample boxes
-``[lower_t, upper_t]`` (light red): its sample ``t`` lies in box ``t`` (beyond 120 samples,
-each drawn box covers the boxes of a few consecutive samples). For ``D != 2`` the
-bounds are black crosses or lines over the sample index. Every figure has a legend, axis labels with the data's unit, and a title that says
+stars goals (blue: the demo's, red: the new ones). In the plane, the bounds of the
+reproductions shown are the union of their per-sample boxes ``[lower_t, upper_t]`` (light
+red): sample ``t`` of every reproduction lies in its box ``t`` (beyond 120 samples, each
+drawn box covers the boxes of a few consecutive samples). For ``D != 2`` the bounds are
+black crosses or lines over the sample index. Figures are PNG, PDF or SVG (the path's
+suffix), at the given dpi (:func:`mtm_jax.tools.report.save_figure`). Every figure has a legend, axis labels with the data's unit, and a title that says
 which run (its swept values) it shows.
 """
 
@@ -106,14 +107,11 @@ def _draw_plane(ax, p: ShapePanel, demos=None, show_repro: bool = True) -> None:
             zorder=3)
     ax.plot(ends[:, -1, 0], ends[:, -1, 1], "*", color=DEMO_COLOR, ms=7, ls="none", zorder=3)
     if show_repro and p.x.size:
-        if p.bounds is not None:  # of each demo's first reproduction (drawn thicker)
-            lo, hi = (b[demos, 0] for b in p.bounds)
+        if p.bounds is not None:  # of every reproduction shown
+            lo, hi = (b[demos].reshape(-1, *b.shape[2:]) for b in p.bounds)
             _draw_boxes(ax, lo, hi, view_lo, view_hi)
-        k = p.x.shape[1]
-        widths = np.tile([1.8 if j == 0 and p.bounds is not None else 0.9 for j in range(k)],
-                         len(demos))
         ax.add_collection(LineCollection(p.x[demos].reshape(-1, *p.x.shape[2:])[..., :2],
-                                         colors=REPRO_COLOR, linewidths=widths, alpha=0.9,
+                                         colors=REPRO_COLOR, linewidths=0.9, alpha=0.9,
                                          zorder=1))
         s = p.starts[demos].reshape(-1, 2)
         g = p.goals[demos].reshape(-1, 2)
@@ -170,18 +168,17 @@ def _legend_handles(plane: bool, bounds: bool, few: bool = False):
     if bounds and plane:
         handles[1] = plt_line(color=REPRO_COLOR, lw=0.9,
                               label="reproductions (MTM, new start and goal)")
-        handles += [plt_line(color=REPRO_COLOR, lw=1.8, label="first reproduction"),
-                    Patch(color=BOUND_COLOR,
-                          label="its bounds (union of the per-sample boxes)")]
+        handles.append(Patch(color=BOUND_COLOR,
+                             label="their bounds (union of the per-sample boxes)"))
     elif bounds:
         handles.append(plt_line(color="k", lw=0.8, marker="x" if few else None, label="bounds"))
     return handles
 
 
-def save_shape_figure(panel: ShapePanel, path, title: str = "") -> Path:
+def save_shape_figure(panel: ShapePanel, path, title: str = "", dpi: int = 110) -> Path:
     """One shape, as in Fig. 5: all its demos, then each demo (blue) with its
     reproductions (red) and their bounds; for ``D != 2`` one row per dimension over the
-    sample index. Written atomically as PNG."""
+    sample index. Written atomically, in the format of ``path``'s suffix."""
     plt = pyplot()
     dim = panel.demos.shape[-1]
     heading = f"{panel.name}, in {title}" if title else panel.name
@@ -215,12 +212,13 @@ def save_shape_figure(panel: ShapePanel, path, title: str = "") -> Path:
         fig.legend(handles=_legend_handles(False, has_bounds, panel.demos.shape[1] <= 200),
                    loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(heading, fontsize=10, y=1 - 0.08 / fig.get_size_inches()[1], va="top")
-    return save_figure(fig, path)
+    return save_figure(fig, path, dpi=dpi)
 
 
-def save_overview(panels: list[ShapePanel], path, title: str = "") -> Path:
+def save_overview(panels: list[ShapePanel], path, title: str = "", dpi: int = 110) -> Path:
     """All shapes of a run in a grid, one panel each: the shape's first demo (blue) with
-    its reproductions (red) and their bounds; one legend for the figure."""
+    its reproductions (red) and their bounds; one legend for the figure. Written
+    atomically, in the format of ``path``'s suffix."""
     plt = pyplot()
     n = len(panels)
     cols = min(n, 6)
@@ -251,7 +249,7 @@ def save_overview(panels: list[ShapePanel], path, title: str = "") -> Path:
                title=f"each panel: a shape's demo 0 and {k} of its reproductions", title_fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10, y=1 - 0.08 / fig.get_size_inches()[1], va="top")
-    return save_figure(fig, Path(path))
+    return save_figure(fig, Path(path), dpi=dpi)
 
 
 __all__ = ["ShapePanel", "save_overview", "save_shape_figure"]

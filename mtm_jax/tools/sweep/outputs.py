@@ -110,20 +110,21 @@ def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs
                                qs.unit)
             panels.append(panel)
             if figs.per_shape:
-                rel = fig_dir / f"{shape}.png"
+                rel = fig_dir / figs.file(shape)
                 if pool is None:
-                    save_shape_figure(panel, store.path(rel), title=title)
+                    save_shape_figure(panel, store.path(rel), title, figs.dpi)
                 else:
-                    pending.append(pool.submit(save_shape_figure, panel, store.path(rel), title))
+                    pending.append(pool.submit(save_shape_figure, panel, store.path(rel), title,
+                                               figs.dpi))
                 figures.append(rel.as_posix())
         if pool is None:
             progress.update(1)
     if figs.enabled and figs.overview:
-        rel = fig_dir / "overview.png"
+        rel = fig_dir / figs.file("overview")
         if pool is None:
-            save_overview(panels, store.path(rel), title=title)
+            save_overview(panels, store.path(rel), title, figs.dpi)
         else:
-            pending.append(pool.submit(save_overview, panels, store.path(rel), title))
+            pending.append(pool.submit(save_overview, panels, store.path(rel), title, figs.dpi))
         figures.append(rel.as_posix())
     if pool is not None:
         for done in as_completed(pending):

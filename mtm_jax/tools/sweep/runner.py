@@ -20,7 +20,7 @@ Output folder::
     chunks/<run>/chunk_00000.npz   per-chunk metrics (resume state; small)
     results.parquet | results.csv  one row per (run, shape, demo, query, dimension)
     trajectories/<run>/<shape>.npz x (n_demos, n_queries, T, D), starts, goals, demos, ...
-    figures/<run>/overview.png, figures/<run>/<shape>.png
+    figures/<run>/overview.png, figures/<run>/<shape>.png  (or .pdf, .svg: figures.format)
     summary.json                   config echo, versions, device, wall time, disk use,
                                    aggregates, the outputs' sha256
     .records/                      sha256 and numbers hash of every resumable file and of
@@ -294,6 +294,7 @@ def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, pro
                 log(f"warning: {run.name}: {agg['not_converged']} query-dimensions did not "
                     f"converge: {report.status_text(agg['status_counts'], exclude_success=True)}"
                     " (columns 'status' and 'status_name' of the table)")
+    store.prune("figures", figures)
     table_path = report.write_table(store.path("results"), join_tables(columns), cfg.output.table)
     table_rel = table_path.relative_to(store.root).as_posix()
     outputs = {rel: sha256_file(store.path(rel)) for rel in [table_rel, *figures]}
