@@ -100,15 +100,17 @@ def resample(traj, n: int) -> np.ndarray:
     The first and last samples are kept exactly; ``n == T`` returns a copy.
 
     Args:
-        traj: ``(..., T, D)`` real array with ``T >= 2``.
+        traj: ``(..., T, D)`` real array with ``T >= 2``, or ``(T,)``: one dimension.
         n: the new number of samples, an integer ``>= 2``.
 
     Returns:
-        ``(..., n, D)`` float64.
+        ``(..., n, D)`` float64 (``(n,)`` for a ``(T,)`` trajectory).
     """
     arr = np.asarray(traj, dtype=np.float64)
+    if arr.ndim == 1:
+        return resample(arr[:, None], n)[:, 0]
     if arr.ndim < 2:
-        raise ValueError(f"traj: expected shape (..., T, D), got shape {arr.shape}")
+        raise ValueError(f"traj: expected shape (..., T, D) or (T,), got shape {arr.shape}")
     t = arr.shape[-2]
     if t < 2:
         raise ValueError(f"traj: need T >= 2 samples to resample, got shape {arr.shape}")

@@ -85,10 +85,21 @@ def test_resample_rejects_bad_n(n):
 
 
 def test_resample_rejects_bad_shapes():
-    with pytest.raises(ValueError, match=r"traj: expected shape \(\.\.\., T, D\)"):
-        data.resample(np.zeros(5), 3)
+    with pytest.raises(ValueError, match=r"traj: expected shape \(\.\.\., T, D\) or \(T,\)"):
+        data.resample(np.float64(5.0), 3)
     with pytest.raises(ValueError, match="need T >= 2"):
         data.resample(np.zeros((1, 2)), 3)
+    with pytest.raises(ValueError, match="need T >= 2"):
+        data.resample(np.zeros(1), 3)
+
+
+def test_a_one_dimensional_trajectory_is_one_dimension():
+    """Issue #19, item 9: (T,) means T samples of one dimension, at the data edge."""
+    traj = np.sin(np.linspace(0.0, 3.0, 11))
+    out = data.resample(traj, 29)
+    assert out.shape == (29,)
+    np.testing.assert_allclose(out, np.interp(np.linspace(0, 10, 29), np.arange(11), traj),
+                               rtol=0, atol=1e-13)
 
 
 def test_load_demo_file_formats(tmp_path):
