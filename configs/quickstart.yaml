@@ -28,3 +28,5 @@ figures:
   overview: true        # one panel per shape
   per_shape: true       # one file per shape
   queries_per_demo: 3   # reproductions drawn per demo
+  format: png           # or pdf, svg
+  dpi: 110

@@ -24,7 +24,9 @@ configuration (``mtm schema COMMAND`` prints its JSON Schema), and an experiment
 (see ``experiments/__init__.py`` for how to add one). The configuration is checked before
 the command imports its computation (JAX): a mistake costs a fraction of a second.
 
-JAX's persistent compilation cache is on for every command that computes
+Without a display and without ``MUJOCO_GL``, the experiments render offscreen with
+``MUJOCO_GL=egl`` (MuJoCo's default, GLFW, needs a display). JAX's persistent compilation
+cache is on for every command that computes
 (:mod:`mtm_jax._cache`: ``$MTM_JAX_CACHE_DIR``, default ``~/.cache/mtm_jax/jax``;
 ``MTM_JAX_CACHE_DIR=off`` turns it off).
 """
@@ -248,7 +250,16 @@ def _import(name: str, experiment: str):
         ) from None
 
 
+def _offscreen_gl() -> None:
+    """MuJoCo renders offscreen with EGL where no display is set and the user chose no
+    backend (``MUJOCO_GL``): its default, GLFW, needs a display and warns without one."""
+    if "MUJOCO_GL" not in os.environ and not (os.environ.get("DISPLAY")
+                                             or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ["MUJOCO_GL"] = "egl"
+
+
 def _cmd_experiment(args) -> int:
+    _offscreen_gl()  # before the experiment imports MuJoCo
     _import(args.model.partition(":")[0], args.module)
     _check_config(args.model, args.config, args.command)
     module = _import(args.module, args.module)
