@@ -21,10 +21,6 @@ from pathlib import Path
 
 from experiments.adaptation.config import ObstaclesConfig, PerturbationConfig
 
-# experiment -> (its module, its figure); the modules are imported by run (not here: a
-# configuration is checked without importing JAX)
-_EXPERIMENTS = {"obstacles": ("obstacles", "fig6a"), "perturbation": ("perturbation", "fig6b")}
-
 
 def load_config(path) -> ObstaclesConfig | PerturbationConfig:
     """Parse and check an adaptation config; a :class:`ConfigError` names the key."""
@@ -61,9 +57,9 @@ def run(config_path: str, out_dir: str | None = None, *, force: bool = False) ->
     from mtm_jax.tools.store import PartState, open_experiment
 
     cfg = load_config(config_path)
-    name, figure = _EXPERIMENTS[cfg.experiment]
-    figure_name = cfg.figures.file(figure)
-    module = importlib.import_module(f"experiments.adaptation.{name}")
+    # the computation is imported here, not with the config (checked without JAX)
+    module = importlib.import_module(cfg.computation)
+    figure_name = cfg.figures.file(cfg.figure_stem)
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     store, numbers = open_experiment(out, kind="adapt", settings=cfg.settings(),
                                      config_file=config_path, force=force,

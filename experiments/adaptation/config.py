@@ -4,7 +4,7 @@ explain every key)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional
+from typing import Annotated, ClassVar, Literal, Optional
 
 from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_validator
 
@@ -111,6 +111,8 @@ class ObstaclesConfig(_Common):
     """Fig. 6a: circles placed on each reproduction, avoided with Algorithm 2."""
 
     experiment: Literal["obstacles"] = "obstacles"
+    computation: ClassVar[str] = "experiments.adaptation.obstacles"  # compute, rows, figure
+    figure_stem: ClassVar[str] = "fig6a"
     obstacles: ObstacleSpec = Field(default_factory=ObstacleSpec)
     avoid: AvoidSpec = Field(default_factory=AvoidSpec)
 
@@ -128,6 +130,8 @@ class PerturbationConfig(_Common):
     """Fig. 6b: the goal moves during execution; re-planning and retiming."""
 
     experiment: Literal["perturbation"] = "perturbation"
+    computation: ClassVar[str] = "experiments.adaptation.perturbation"
+    figure_stem: ClassVar[str] = "fig6b"
     perturbation: PerturbationSpec
 
     @model_validator(mode="after")
