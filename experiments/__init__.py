@@ -5,29 +5,37 @@ One package (or module) per figure or comparison: ``dilemma`` (Fig. 4: MTM vs DM
 (pydantic, from :mod:`mtm_jax.tools.config`), its computation, its figures, and a short
 ``run(config_path, out_dir=None) -> Path`` that ties them together on the shared edges.
 
-Adding an experiment ``mtm NAME CONFIG [--out DIR]``:
+Adding an experiment ``mtm NAME CONFIG [--out DIR] [--force]``:
 
 1. ``experiments/NAME/config.py``: a model built from :class:`mtm_jax.tools.config.Model`
    and its field types (``Int``, ``Float``, ``Floats``, ``Choice``, ``LasaShapes``, a
-   discriminated union with :func:`mtm_jax.tools.config.variants`), with a ``settings()``
-   method returning what determines the numbers (not figures or output paths).
-2. ``experiments/NAME/__init__.py``: ``run(config_path, out_dir=None) -> Path``::
+   discriminated union with :func:`mtm_jax.tools.config.variants`) and the shared blocks
+   (``LasaData``, ``QueryBox``, ``FigureFiles``, ``OutputDir``), with a ``settings()``
+   method returning what determines the numbers (not figures or output paths). It must
+   import without the computation: the CLI checks a config with it before importing JAX.
+2. ``experiments/NAME/__init__.py``: ``run(config_path, out_dir=None, *, force=False) ->
+   Path``, importing its computation inside ``run`` (not at the top of the module)::
 
        cfg, _ = load_model(MyConfig, config_path)              # ConfigError on mistakes
        store, numbers = open_experiment(out, kind="NAME", settings=cfg.settings(),
-                                        config_file=config_path, sources=[compute.__file__])
+                                        config_file=config_path, sources=[compute.__file__],
+                                        force=force)
        for unit in progress-tracked work:                      # mtm_jax.tools.progress.Progress
            part = f"parts/{unit}.npz"
            if store.check(part, numbers=numbers) is not PartState.OK:
                store.save_arrays(part, compute.run_unit(cfg, unit), numbers=numbers)
        report.write_table(store.path("results"), columns, "csv")
-       report.save_figure(fig, store.path("figure.png"))
+       report.save_figure(fig, store.path(cfg.figures.file("figure")), dpi=cfg.figures.dpi)
        report.write_summary(store.path("summary.json"), {..., "versions": report.versions()})
 
    ``open_experiment`` (:mod:`mtm_jax.tools.store`) refuses another configuration's
-   folder; ``check``/``save`` make the run resumable with verified parts; every write is
-   atomic and an unwritable folder is a clear ``StoreError``.
+   results unless ``force``, and takes over a folder whose run failed before its first
+   part; ``check``/``save`` make the run resumable with verified parts; every write is
+   atomic and an unwritable folder is a clear ``StoreError``. A ``ValueError`` of the
+   computation reaches the user as one line (exit status 2); say which config key it is
+   about.
 3. One line in :data:`mtm_jax.tools.cli.EXPERIMENTS`:
-   ``Experiment("NAME", "experiments.NAME", "one-line help")``, and a ``configs/NAME.yaml``
-   whose header says ``mtm NAME configs/NAME.yaml`` (the schema test validates it).
+   ``Experiment("NAME", "experiments.NAME", "one-line help", "experiments.NAME.config:MyConfig")``
+   (``mtm schema NAME`` prints its JSON Schema), and a ``configs/NAME.yaml`` whose header
+   says ``mtm NAME configs/NAME.yaml`` (the schema test validates it).
 """
