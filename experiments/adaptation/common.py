@@ -1,5 +1,4 @@
-"""What both adaptation experiments share: the LASA queries, percentiles, figure panels,
-status labels."""
+"""What both adaptation experiments share: the LASA queries, percentiles, figure panels."""
 
 from __future__ import annotations
 
@@ -60,11 +59,4 @@ def label_axes(fig, unit: str = "mm") -> None:
             ax.set_ylabel(f"y ({unit})", fontsize=8)
 
 
-def status_label(code: int) -> str:
-    """A short label of an avoidance status code ("ok" for success)."""
-    from mtm_jax.results import Status
-
-    return "ok" if code == Status.SUCCESS else Status(code).short
-
-
-__all__ = ["label_axes", "lasa_queries", "panels", "percentiles", "status_label"]
+__all__ = ["label_axes", "lasa_queries", "panels", "percentiles"]

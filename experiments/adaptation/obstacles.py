@@ -18,10 +18,9 @@ from experiments.adaptation.common import (
     lasa_queries,
     panels,
     percentiles,
-    status_label,
 )
 from experiments.adaptation.config import ObstaclesConfig
-from mtm_jax.tools.report import save_figure
+from mtm_jax.tools.report import save_figure, status_counts, status_names
 
 
 def obstacles_on_path(rng, x, count, radius, place, offset, k_max=None):
@@ -82,12 +81,13 @@ def compute(cfg: ObstaclesConfig) -> dict:
 def rows(cfg: ObstaclesConfig, r: dict) -> tuple[list[dict], dict]:
     """One row per query, and the summary's numbers."""
     demo_energy = np.sum(np.diff(r["demos"], n=2, axis=1) ** 2, axis=(1, 2))
+    names = status_names(r["status"])
     out = []
     for i in range(len(r["reps"])):
         out.append({
             "shape": cfg.data.shapes[r["reps"][i]], "demo": cfg.data.demo, "query": i % cfg.queries.count,
             "obstacles": int((r["radii"][i] > 0).sum()), "status": int(r["status"][i]),
-            "reason": status_label(int(r["status"][i])),
+            "status_name": names[i],
             "converged": bool(r["converged"][i]), "collision_free": bool(r["collision_free"][i]),
             "clearance": float(r["clearance"][i]), "cost": float(r["cost"][i].sum()),
             "cost_free": float(r["cost_free"][i].sum()),
@@ -98,8 +98,7 @@ def rows(cfg: ObstaclesConfig, r: dict) -> tuple[list[dict], dict]:
     summary = {
         "queries": n,
         "collision_free": int(r["collision_free"].sum()),
-        "status_counts": {"ok": 0} | {status_label(int(s)): int((r["status"] == s).sum())
-                                      for s in np.unique(r["status"])},
+        "status_counts": {"SUCCESS": 0} | status_counts(r["status"]),
         "colliding_marked_converged": int((r["converged"] & ~r["collision_free"]).sum()),
         "cost": percentiles(r["cost"].sum(1)),
         "cost_free": percentiles(r["cost_free"].sum(1)),

@@ -59,7 +59,8 @@ def test_obstacle_experiment_through_the_cli(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["queries"] == 6 and summary["colliding_marked_converged"] == 0
     assert summary["collision_free"] == sum(r["collision_free"] == "True" for r in rows)
-    assert summary["collision_free"] == summary["status_counts"]["ok"]
+    assert summary["collision_free"] == summary["status_counts"]["SUCCESS"]
+    assert {r["status_name"] for r in rows} <= set(summary["status_counts"])
     assert (out / "fig6a.png").read_bytes()[:4] == b"\x89PNG"
     part = next((out / "parts").glob("obstacles.*.npz"))
     with np.load(part) as z:  # the stored trajectories really are collision-free
