@@ -72,12 +72,13 @@ class SecondDifference:
         return self.rmv(self.mv(x))
 
     @staticmethod
-    def bands(fixed: Array) -> tuple[Array, Array, Array]:
+    def bands(fixed: Array, dtype=None) -> tuple[Array, Array, Array]:
         """Bands of ``D2^T D2`` (time-major, axis 0) with identity rows and columns where
-        ``fixed``: ``(m0, m1, m2)``, each ``(T, N)``, the diagonal, first and second
-        super-diagonals (``m1[i] = M[i, i+1]``, ``m2[i] = M[i, i+2]``)."""
+        ``fixed``: ``(m0, m1, m2)``, each ``(T, N)`` in ``dtype`` (default: JAX's default
+        float), the diagonal, first and second super-diagonals (``m1[i] = M[i, i+1]``,
+        ``m2[i] = M[i, i+2]``)."""
         t = fixed.shape[0]
-        dtype = jnp.result_type(float)
+        dtype = jnp.result_type(float) if dtype is None else dtype
         idx = jnp.arange(t)[:, None]
         row = ((idx >= 1) & (idx <= t - 2)).astype(dtype)  # a second difference centred at t
         prev = jnp.concatenate([jnp.zeros_like(row[:1]), row[:-1]])
@@ -129,6 +130,16 @@ def bound_violation(x, lower, upper, axis: int = -2):
     """
     xp = _xp(x)
     return xp.maximum(xp.max(xp.maximum(lower - x, x - upper), axis=axis), 0.0)
+
+
+def magnitude_limits(dtype) -> tuple[float, float]:
+    """``(smallest, largest)`` magnitude a problem may have in ``dtype``: the cube roots of the
+    float's smallest normal and largest value (about 3e-103 and 6e102 in float64, 2e-13 and
+    7e12 in float32), so that J's squares and the interior point's products neither overflow
+    nor lose their precision in subnormals. A problem's magnitude is the largest ``|value|`` of
+    its demo, start, goal and finite bounds; 0 (all zeros) is allowed."""
+    info = np.finfo(dtype)
+    return float(info.tiny) ** (1.0 / 3.0), float(info.max) ** (1.0 / 3.0)
 
 
 def to_columns(a: Array) -> Array:
@@ -189,5 +200,5 @@ def offset_problem(demos: Array, starts: Array, goals: Array, lower: Array,
 
 
 __all__ = ["D2", "D2_COLUMNS", "BoxQP", "SecondDifference", "base_trajectory", "bound_violation",
-           "from_columns",
+           "from_columns", "magnitude_limits",
            "offset_problem", "to_columns"]
