@@ -41,7 +41,6 @@ import json
 import os
 import sys
 import time
-from pathlib import Path
 from typing import NamedTuple
 
 from mtm_jax._cache import cache_dir, enable_compilation_cache

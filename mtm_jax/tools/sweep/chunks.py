@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from mtm_jax.tools.config import RunSpec
-from mtm_jax.tools.store import PartState, Store, StoreError, load_npz, numbers_hash
+from mtm_jax.tools.store import PartState, Store, load_npz, numbers_hash
 from mtm_jax.tools.sweep.bounds import build_bounds, chord_deviation
 from mtm_jax.tools.sweep.distribute import ChunkSolver, Plan, owns
 from mtm_jax.tools.sweep.queries import QuerySet
