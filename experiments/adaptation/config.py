@@ -4,11 +4,23 @@ explain every key)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional
+from typing import Annotated, ClassVar, Literal, Optional
 
 from pydantic import Field, PrivateAttr, WithJsonSchema, WrapValidator, model_validator
 
-from mtm_jax.tools.config import Float, Floats, Int, LasaShapes, Model, Str, fail, variants
+from mtm_jax.tools.config import (
+    FigureFiles,
+    Float,
+    Floats,
+    Int,
+    LasaData,
+    Model,
+    OutputDir,
+    QueryBox,
+    Str,
+    fail,
+    variants,
+)
 from mtm_jax.tools.config._base import show
 from mtm_jax.tools.store import canonical_hash
 
@@ -38,25 +50,19 @@ def _pair(kind, lo, hi=None):
         {"type": "array", "items": item, "minItems": 2, "maxItems": 2})]
 
 
-class Data(Model):
-    shapes: LasaShapes("'all' or a list of LASA shape names") = Field("all", validate_default=True)
+class Data(LasaData):
     demo: Int(ge=0, le=6, description="which of the 7 demos of each shape") = 0
     resample: Int(ge=8, description="samples per demo") = 200
 
 
-class Queries(Model):
+class Queries(QueryBox):
     count: Int(ge=1, description="new start/goal pairs per shape")
-    seed: Int(ge=0) = 0
     start_offset: Float(ge=0.0, description="mm: half-width of the new start's box") = 5.0
     goal_offset: Float(ge=0.0, description="mm: half-width of the new goal's box") = 3.0
 
 
-class Figures(Model):
+class Figures(FigureFiles):
     shapes: Int(ge=0, description="panels: the first query of the first k shapes; 0: none") = 6
-
-
-class Output(Model):
-    dir: Optional[Str] = None
 
 
 class _Common(Model):
@@ -64,7 +70,7 @@ class _Common(Model):
     data: Data = Field(default_factory=Data)
     queries: Queries
     figures: Figures = Field(default_factory=Figures)
-    output: Output = Field(default_factory=Output)
+    output: OutputDir = Field(default_factory=OutputDir)
 
     _file: str = PrivateAttr("")
 
@@ -78,7 +84,7 @@ class _Common(Model):
 
     @property
     def out_dir(self) -> str:
-        return self.output.dir or f"results/{self.title}"
+        return self.output.folder(self.title)
 
     def settings(self) -> dict:
         """What changes the results (not the name, the figures or the output folder)."""
@@ -105,6 +111,8 @@ class ObstaclesConfig(_Common):
     """Fig. 6a: circles placed on each reproduction, avoided with Algorithm 2."""
 
     experiment: Literal["obstacles"] = "obstacles"
+    computation: ClassVar[str] = "experiments.adaptation.obstacles"  # compute, rows, figure
+    figure_stem: ClassVar[str] = "fig6a"
     obstacles: ObstacleSpec = Field(default_factory=ObstacleSpec)
     avoid: AvoidSpec = Field(default_factory=AvoidSpec)
 
@@ -122,6 +130,8 @@ class PerturbationConfig(_Common):
     """Fig. 6b: the goal moves during execution; re-planning and retiming."""
 
     experiment: Literal["perturbation"] = "perturbation"
+    computation: ClassVar[str] = "experiments.adaptation.perturbation"
+    figure_stem: ClassVar[str] = "fig6b"
     perturbation: PerturbationSpec
 
     @model_validator(mode="after")
