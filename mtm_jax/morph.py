@@ -41,6 +41,7 @@ from jax import Array, lax
 
 from mtm_jax import _boundary as v
 from mtm_jax import _native
+from mtm_jax._cache import ensure_compilation_cache
 from mtm_jax._face import certify, kkt_residual, solve_face
 from mtm_jax._problem import (D2, D2_COLUMNS, base_trajectory, bound_violation,
                                from_columns, magnitude_limits, offset_problem, to_columns)
@@ -568,9 +569,11 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *,
     """
     solver = resolve_solver(solver)
     if not _is_jax(demos, starts, goals, lower, upper):
-        if solver.native():
+        if solver.native():  # no XLA program: nothing to compile or cache
             return _morph_native(demos, starts, goals, lower, upper, solver)
+        ensure_compilation_cache()
         return _morph_host(demos, starts, goals, lower, upper, solver)
+    ensure_compilation_cache()
     if not solver.jittable:
         raise TypeError(f"solver: {solver.name!r} runs on the host, not under JAX "
                         "transformations; pass numpy arrays or use a jittable solver")
