@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mtm_jax  # noqa: E402
 from experiments.adaptation.obstacles import obstacles_on_path  # noqa: E402
-from mtm_jax.avoid import morph_avoiding  # noqa: E402
+from mtm_jax.avoidance import morph_avoiding  # noqa: E402
 from mtm_jax.results import status_counts  # noqa: E402
 from mtm_jax.data import lasa_shapes, load_lasa  # noqa: E402
 
@@ -99,7 +99,7 @@ def bench_obstacles(args) -> dict:
     res, cold = timed(call)
     res, warm = timed(call) if args.repeat else (res, float("nan"))
     check = dense_clearance(res.x, centers, radii)
-    energy = np.sum(np.diff(demos, n=2, axis=1) ** 2, axis=(1, 2))
+    energy = np.sum(mtm_jax.second_difference(demos) ** 2, axis=(1, 2))
     cost, cost_free = res.cost.sum(1), np.asarray(free.cost).sum(1)
     out = {
         "queries": args.queries, "T": args.samples, "obstacles_per_query": np.bincount(

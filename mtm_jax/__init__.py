@@ -8,30 +8,30 @@ Public API (flat, as in optax / optimistix)::
 
 Layers, imports pointing one way (a module never imports one further down this list):
 ``results``, ``_boundary``, ``_problem``, ``_banded``, ``_face`` (the problem and its
-certificate) -> ``solvers`` -> ``morph`` -> ``obstacles``, ``avoid`` -> ``replan`` ->
+certificate), ``cost`` -> ``_native``, ``solvers`` -> ``morphing`` -> ``obstacles``,
+``avoidance`` -> ``replan`` ->
 ``kinematics`` -> ``execution`` -> the edges (``tools``, ``experiments``).
 
 The public names are imported on first use (PEP 562), so that ``mtm --version`` and the
 CLI's help do not import JAX; ``import mtm_jax`` followed by any public name behaves as
 an eager import. Two modules share their name with a function they define: ``mtm_jax.morph``
 and ``mtm_jax.avoid`` are the functions; reach the modules themselves with
-``importlib.import_module("mtm_jax.morph")``.
+``importlib.import_module("mtm_jax.morphing")``.
 """
 
 import importlib
 import sys
-import types
 
 __version__ = "0.2.0"
 
 # public name -> the module that defines it
 _EXPORTS = {
-    "avoid": "mtm_jax.avoid",
-    "morph_avoiding": "mtm_jax.avoid",
+    "avoid": "mtm_jax.avoidance",
+    "morph_avoiding": "mtm_jax.avoidance",
     "dissimilarity": "mtm_jax.cost",
     "second_difference": "mtm_jax.cost",
-    "morph": "mtm_jax.morph",
-    "morph_batch": "mtm_jax.morph",
+    "morph": "mtm_jax.morphing",
+    "morph_batch": "mtm_jax.morphing",
     "Spheres": "mtm_jax.obstacles",
     "replan_avoiding": "mtm_jax.replan",
     "replan_batch": "mtm_jax.replan",
@@ -56,18 +56,6 @@ def __getattr__(name):
 def __dir__():
     return sorted(set(globals()) | set(_EXPORTS))
 
-
-class _Package(types.ModuleType):
-    """Keeps a public function whose name is also a submodule's (``morph``, ``avoid``)
-    from being replaced by that submodule when the submodule is imported."""
-
-    def __setattr__(self, name, value):
-        if name in _EXPORTS and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "AvoidResult",

@@ -89,7 +89,7 @@ def _next(a: Array, fill) -> Array:
     return jnp.concatenate([a[1:], jnp.full_like(a[:1], fill)], axis=0)
 
 
-def _running_count(mask: Array) -> Array:
+def running_count(mask: Array) -> Array:
     """Inclusive count of True along time, ``(T, N)`` int32 (a scan: with the whole batch in
     its carry it is the cheapest prefix sum XLA offers on a CPU)."""
 
@@ -142,7 +142,7 @@ def _tridiagonal(a: Array, b: Array, c: Array, r: Array, count: Array | None) ->
     return lax.fori_loop(0, count, backward, (zero, jnp.zeros_like(r)))[1]
 
 
-def _gather(table: Array, index: Array) -> Array:
+def gather_columns(table: Array, index: Array) -> Array:
     """``table[index[t, n], n]`` for a small ``(K, N)`` table and ``(T, N)`` indices (a flat
     gather: XLA's two-dimensional gather indices cost more than the lookups)."""
     k, n = table.shape
@@ -159,7 +159,7 @@ def _spline_face(pinned: Array, v: Array, max_knots: int, trim: bool = True):
     t_idx = lax.broadcasted_iota(jnp.int32, pinned.shape, 0)
     end = (t_idx == 0) | (t_idx == t_len - 1)
     knot = (pinned & (_prev(free, False) | _next(free, False))) | end
-    rank = _running_count(knot) - 1  # index of the last knot at or before t
+    rank = running_count(knot) - 1  # index of the last knot at or before t
     count = rank[-1] + 1
     ok = count <= k_max
     col = lax.broadcasted_iota(jnp.int32, pinned.shape, 1)
@@ -268,7 +268,7 @@ def multipliers(face: FaceSolution, pinned: Array) -> Array:
     idx = jnp.arange(t_len)[:, None]
     end = (idx == 0) | (idx == t_len - 1)
     inner = jnp.where(pinned & ~face.knot, D2_COLUMNS.normal_mv(face.delta), 0.0)
-    return jnp.where(end, 0.0, jnp.where(face.knot, _gather(face.knot_multiplier, face.gap),
+    return jnp.where(end, 0.0, jnp.where(face.knot, gather_columns(face.knot_multiplier, face.gap),
                                          inner))
 
 
@@ -310,7 +310,7 @@ def check(problem: BoxQP, fixed: Array, at_lower: Array, at_upper: Array,
     side_hi = jnp.take_along_axis(at_upper, face.knots, axis=0)
     wrong = jnp.where(side_lo, -gk, jnp.where(side_hi, gk, -jnp.inf))
     wrong = jnp.where(wrong > gtol, wrong, -jnp.inf)
-    knot_release = _gather(wrong > gtol, face.gap) & face.knot
+    knot_release = gather_columns(wrong > gtol, face.gap) & face.knot
     release_lower = knot_release & at_lower
     release_upper = knot_release & at_upper
     inner = (at_lower | at_upper) & ~face.knot
@@ -371,4 +371,5 @@ def kkt_residual(delta: Array, lower: Array, upper: Array, scale: Array) -> Arra
 
 
 __all__ = ["DISTANCE_TOL", "ROUNDING", "FaceSolution", "Verdict", "certify", "check", "face_of",
-           "kkt_residual", "multipliers", "pinned_values", "solve_face"]
+           "gather_columns", "kkt_residual", "multipliers", "pinned_values", "running_count",
+           "solve_face"]

@@ -25,11 +25,23 @@ def second_difference(x, axis: int = -2):
     return SecondDifference(axis).mv(x)
 
 
+def pattern_cost(demos, x, axis: int = -2):
+    """J of eq. (2) along the time ``axis``: ``sum_t (D2 (demos - x))_t^2``, the one
+    computation of J in the package (numpy in, numpy out; JAX in, JAX out; traceable).
+
+    Args:
+        demos, x: arrays that broadcast against each other, time along ``axis``.
+
+    Returns:
+        Their shape without the time axis (units of x^2 per sample^4).
+    """
+    r = SecondDifference(axis).mv(demos - x)
+    return (jnp if isinstance(r, jax.Array) else np).sum(r * r, axis=axis)
+
+
 @jax.jit
 def _dissimilarity(demos: Array, x: Array) -> Array:
-    d2 = SecondDifference(-2)
-    diff = d2.mv(demos) - d2.mv(x)
-    return jnp.sum(diff * diff, axis=-2)
+    return pattern_cost(demos, x)
 
 
 def _check(demos_shape, x_shape):
@@ -79,4 +91,4 @@ def dissimilarity(demos, x):
     return _dissimilarity_host(demos, x)
 
 
-__all__ = ["dissimilarity", "second_difference"]
+__all__ = ["dissimilarity", "pattern_cost", "second_difference"]

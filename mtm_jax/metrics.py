@@ -39,8 +39,8 @@ from __future__ import annotations
 import numpy as np
 import similaritymeasures
 
-import mtm_jax
 from mtm_jax import _boundary as v
+from mtm_jax.cost import dissimilarity
 
 METRICS = ("goal_error", "start_error", "final_speed", "pattern_cost",
            "frechet", "dtw", "area", "sea")
@@ -153,7 +153,7 @@ def final_speed(x, dt) -> np.ndarray:
 
 def pattern_cost(demos, x) -> np.ndarray:
     """The paper's dissimilarity J (eq. 2) summed over dimensions, ``(B,)``."""
-    return np.asarray(mtm_jax.dissimilarity(demos, x)).sum(axis=-1)
+    return np.asarray(dissimilarity(demos, x)).sum(axis=-1)
 
 
 def frechet(x, ref) -> np.ndarray:

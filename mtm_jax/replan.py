@@ -42,10 +42,11 @@ import numpy as np
 from jax import Array
 
 from mtm_jax import _boundary as v
-from mtm_jax._problem import D2, bound_violation
-from mtm_jax.avoid import avoid_solved
-from mtm_jax.avoid._rounds import check_options, check_pinned
-from mtm_jax.morph import morph_batch
+from mtm_jax._problem import bound_violation
+from mtm_jax.avoidance import avoid_solved
+from mtm_jax.cost import pattern_cost
+from mtm_jax.avoidance.options import check_options, check_pinned
+from mtm_jax.morphing import morph_batch
 from mtm_jax.obstacles import check_spheres
 from mtm_jax.results import AvoidResult, MorphResult, Status
 from mtm_jax.solvers import resolve_solver
@@ -94,7 +95,7 @@ def _closed_form(demos: Array, executed: Array, t_switch: Array, goals: Array) -
 
 @jax.jit
 def _cost_and_violation(demos, x, lower, upper):
-    cost = jnp.sum((D2.mv(demos) - D2.mv(x)) ** 2, axis=1)
+    cost = pattern_cost(demos, x)
     return cost, bound_violation(x, lower, upper, axis=1)
 
 

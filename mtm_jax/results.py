@@ -33,8 +33,9 @@ class Status(enum.IntEnum):
     JOINT_LIMIT = 9
     GOAL_NOT_REACHED = 10
     NON_FINITE = 11
-    OUT_OF_RANGE = 12
-    LOW_PRECISION = 13
+    # 12 and 13: execution (SIMULATION_UNSTABLE, ORIENTATION_NOT_MET)
+    OUT_OF_RANGE = 14
+    LOW_PRECISION = 15
 
     @property
     def message(self) -> str:

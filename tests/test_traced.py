@@ -13,7 +13,7 @@ from _reference import random_problem
 
 import mtm_jax
 
-morph_module = importlib.import_module("mtm_jax.morph")
+morph_module = importlib.import_module("mtm_jax.morphing")
 
 
 def central_difference(f, args, i, direction, h):

@@ -80,7 +80,9 @@ def compute(cfg: ObstaclesConfig) -> dict:
 
 def rows(cfg: ObstaclesConfig, r: dict) -> tuple[list[dict], dict]:
     """One row per query, and the summary's numbers."""
-    demo_energy = np.sum(np.diff(r["demos"], n=2, axis=1) ** 2, axis=(1, 2))
+    from mtm_jax.cost import second_difference
+
+    demo_energy = np.sum(second_difference(r["demos"]) ** 2, axis=(1, 2))
     names = status_names(r["status"])
     out = []
     for i in range(len(r["reps"])):

@@ -32,7 +32,7 @@ from mtm_jax._problem import magnitude_limits
 
 #: The interface version this module expects of the compiled kernel (kernel.cc's
 #: ``kKernelVersion``): a build of an older source is not used.
-KERNEL_VERSION = 1
+KERNEL_VERSION = 2
 
 _METHODS = {"auto": 0, "active_set": 1, "interior_point": 2}
 _TARGETS = {np.dtype(np.float64): "mtm_morph_f64", np.dtype(np.float32): "mtm_morph_f32"}

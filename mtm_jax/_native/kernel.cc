@@ -38,7 +38,7 @@ namespace {
 
 // Bumped whenever the kernel's interface or results change; mtm_jax._native checks it so that a
 // stale build is not used.
-constexpr int kKernelVersion = 1;
+constexpr int kKernelVersion = 2;
 
 constexpr int kMaxRank = 16;
 

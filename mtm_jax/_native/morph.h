@@ -35,7 +35,7 @@ enum Status : int32_t {
   kNotCertified = 2,
   kInfeasible = 7,
   kNonFinite = 11,
-  kOutOfRange = 12,
+  kOutOfRange = 14,
 };
 
 enum Method : int64_t { kAuto = 0, kActiveSet = 1, kInteriorPoint = 2 };

@@ -11,7 +11,8 @@ where ``delta = x - (demo + ramp)`` is the offset of the trajectory from the unc
 optimum, so that the demo's second differences cancel and the problem is well scaled. Fixed
 samples (the two endpoints, and any sample with ``lower == upper``) have ``lower_t == upper_t``.
 
-Whatever a backend reports, ``converged`` in a result is the library's KKT certificate of
+Whatever a backend reports (``SolveOutput.stopped``), ``MorphResult.converged`` is the
+library's KKT certificate of
 the returned trajectory (:func:`mtm_jax._face.certify`): a backend that computes that very
 certificate itself says so with ``certifies = True``.
 """
@@ -32,13 +33,14 @@ class SolveOutput(NamedTuple):
 
     Attributes:
         delta: ``(T, N)`` the solution offsets.
-        converged: ``(N,)`` bool, the backend's own verdict (for a backend with
+        stopped: ``(N,)`` bool, the backend's own verdict: its stopping criterion was met
+            (not a certificate; for a backend with
             ``certifies = True``, the library's certificate).
         iterations: ``(N,)`` int32 iterations the backend spent.
     """
 
     delta: Array
-    converged: Array
+    stopped: Array
     iterations: Array
 
 
@@ -49,7 +51,7 @@ class Solver(abc.ABC):
         name: the name ``morph_batch(solver=...)`` and configs use.
         jittable: ``solve`` is a JAX function (runs under jit, vmap and in a traced
             ``morph_batch``); False for host loops.
-        certifies: ``solve``'s ``converged`` already is the library's certificate of
+        certifies: ``solve``'s ``stopped`` already is the library's certificate of
             ``delta``, so ``morph_batch`` does not certify again.
     """
 

@@ -38,7 +38,7 @@ from jax import Array, lax
 
 from mtm_jax import _native
 from mtm_jax._banded import penta_back_solve, penta_cholesky, penta_solve
-from mtm_jax._face import _gather, _running_count, check, solve_face
+from mtm_jax._face import gather_columns, running_count, check, solve_face
 from mtm_jax._problem import D2_COLUMNS, BoxQP
 from mtm_jax.solvers.base import SolveOutput, Solver, check_fields
 
@@ -281,10 +281,10 @@ class Exact(Solver):
         n = violating.shape[1]
         released = release_lower | release_upper
         gone = jnp.take_along_axis(released, face.knots, axis=0)  # (K, N)
-        blocked = _gather(gone | jnp.concatenate([gone[1:], gone[-1:]]), face.gap)
+        blocked = gather_columns(gone | jnp.concatenate([gone[1:], gone[-1:]]), face.gap)
         violating = violating & ~blocked
         opens = violating & ~jnp.concatenate([jnp.zeros_like(violating[:1]), violating[:-1]])
-        interval = _running_count(opens) - 1
+        interval = running_count(opens) - 1
         t_len = violating.shape[0]
         # From the closed form (the first step), the sample to pin is the most violated per
         # unit of the beam's compliance there, not the most violated: a single contact at p
@@ -293,8 +293,8 @@ class Exact(Solver):
         # like p (n - p). With it most single-contact problems are done in two face solves
         # (measured on bounded LASA queries: 3.4 steps on average, 4.4 without, at T = 1000).
         # Later steps pin the most violated sample: their gaps are not held like that.
-        left = _gather(face.knots, face.gap)
-        right = _gather(jnp.concatenate([face.knots[1:], face.knots[-1:]]), face.gap)
+        left = gather_columns(face.knots, face.gap)
+        right = gather_columns(jnp.concatenate([face.knots[1:], face.knots[-1:]]), face.gap)
         t_idx = lax.broadcasted_iota(jnp.int32, violating.shape, 0)
         reach = jnp.maximum((t_idx - left) * (right - t_idx), 1).astype(violation.dtype)
         key = jnp.where(violating, jnp.where(first_step[None, :], violation / reach,
@@ -303,7 +303,7 @@ class Exact(Solver):
                          t_len * n)
         worst = jnp.full((t_len * n,), -jnp.inf, key.dtype).at[flat.reshape(-1)].max(
             key.reshape(-1), mode="drop")
-        peak = violating & (key >= _gather(worst.reshape(t_len, n),
+        peak = violating & (key >= gather_columns(worst.reshape(t_len, n),
                                            jnp.clip(interval, 0, t_len - 1)))
         first = peak & ~jnp.concatenate([jnp.zeros_like(peak[:1]), peak[:-1]])
         return first, release_lower, release_upper

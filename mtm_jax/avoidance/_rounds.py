@@ -1,81 +1,16 @@
-"""The host side of obstacle avoidance (Algorithm 2): option checks, and the rounds over all
-queries, each round a batched plan (:mod:`mtm_jax.avoid._kernel`) and a batched exact solve."""
+"""The host side of obstacle avoidance (Algorithm 2): the rounds over all queries, each round a
+batched plan (:mod:`mtm_jax.avoidance._kernel`) and a batched exact solve."""
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import numpy as np
 
 from mtm_jax import _boundary as v
-from mtm_jax.avoid._kernel import final_metrics, plan_round
-from mtm_jax.morph import morph_batch
+from mtm_jax.avoidance._kernel import final_metrics, plan_round
+from mtm_jax.avoidance.options import AvoidOptions
+from mtm_jax.morphing import morph_batch
 from mtm_jax.obstacles import colliding, enclosing_spheres
 from mtm_jax.results import AvoidResult, MorphResult, Status
-from mtm_jax.solvers import resolve_solver
-
-
-class _Options(NamedTuple):
-    window: int
-    margin: float
-    max_iterations: int
-    max_inflation: float
-    solver: object
-    chunk_size: int
-
-
-def check_options(window, margin, max_iterations, max_inflation, chunk_size, solver):
-    if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer))
-                               or window < 0):
-        raise ValueError(f"window: expected None (w = the crossing's length) or an integer "
-                         f"w >= 0 (samples on each side of a crossing), got {window!r}")
-    for name, val, low in (("max_iterations", max_iterations, 1), ("chunk_size", chunk_size, 1)):
-        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < low:
-            raise ValueError(f"{name}: expected an integer >= {low}, got {val!r}")
-    if not (isinstance(margin, (int, float, np.floating, np.integer)) and np.isfinite(margin)
-            and margin >= 0):
-        raise ValueError(f"margin: expected a finite number >= 0 (units of x), got {margin!r}")
-    if not (isinstance(max_inflation, (int, float, np.floating)) and np.isfinite(max_inflation)
-            and max_inflation >= 1):
-        raise ValueError(f"max_inflation: expected a finite number >= 1, got {max_inflation!r}")
-    return _Options(-1 if window is None else int(window), float(margin), int(max_iterations),
-                    float(max_inflation), resolve_solver(solver), int(chunk_size))
-
-
-def _check_pinned_free(x, pinned, centers, radii, names=("x", "x", "x")):
-    """Raise if a sample that cannot move (an endpoint or a pinned sample) lies inside an
-    obstacle. ``names``: how to call the start, the goal and a pinned sample's array."""
-    dist = np.linalg.norm(x[:, None] - centers[:, :, None], axis=-1)  # (B, K, T)
-    bad = (dist < radii[:, :, None]) & pinned[:, None, :]
-    if bad.any():
-        q, kk, t = v.first_index(bad)
-        last = x.shape[1] - 1
-        label = (f"the start {names[0]}[{q}]" if t == 0 else f"the goal {names[1]}[{q}]"
-                 if t == last else f"the pinned sample (lower == upper) {names[2]}[{q}, {t}]")
-        raise ValueError(
-            f"obstacles: {label} = {x[q, t].tolist()} lies inside obstacle {kk} (distance "
-            f"{dist[q, kk, t]:.6g} < radius + margin {radii[q, kk]:.6g}); it cannot move, so "
-            f"no trajectory avoids the obstacle ({int(bad.any(axis=(1, 2)).sum())} queries "
-            "affected)"
-        )
-
-
-def check_pinned(x, lo, hi, centers, radii, margin, names):
-    pinned = (lo == hi).all(-1)
-    pinned[:, 0] = pinned[:, -1] = True
-    _check_pinned_free(x, pinned, centers, np.where(radii > 0, radii + margin, 0.0), names)
-
-
-def bounds_arrays(lower, upper, shape):
-    lo = np.full(shape, -np.inf) if lower is None else np.array(
-        v.broadcast_bound("lower", lower, shape))
-    hi = np.full(shape, np.inf) if upper is None else np.array(
-        v.broadcast_bound("upper", upper, shape))
-    bad = lo > hi
-    if bad.any():
-        idx = v.first_index(bad)
-        raise ValueError(f"lower > upper at {v.index_str(idx)}: {lo[idx]} > {hi[idx]} (infeasible)")
-    return lo, hi
 
 
 def chunks(indices: np.ndarray, size: int):
@@ -85,7 +20,7 @@ def chunks(indices: np.ndarray, size: int):
         yield part, np.concatenate([part, np.full(size - len(part), part[-1])])
 
 
-def _plan_flipping(x, centers, radii, corners, lo, hi, opts: _Options, n: int):
+def _plan_flipping(x, centers, radii, corners, lo, hi, opts: AvoidOptions, n: int):
     """:func:`_plan` for a chunk (first ``n`` rows are real); where an obstacle's corners
     conflict with the user's bounds, go around that obstacle the other way and plan again
     (at most once per obstacle and query)."""
@@ -107,7 +42,7 @@ def _plan_flipping(x, centers, radii, corners, lo, hi, opts: _Options, n: int):
     return out
 
 
-def run_rounds(x, demos, centers, radii, lo, hi, opts: _Options, status, kkt, iters):
+def run_rounds(x, demos, centers, radii, lo, hi, opts: AvoidOptions, status, kkt, iters):
     """The rounds of Algorithm 2 over all queries (a host loop over rounds and fixed-size
     chunks of the queries that still collide; each chunk is one batched plan and solve).
 

@@ -42,6 +42,7 @@ from jax import Array, lax
 from mtm_jax import _boundary as v
 from mtm_jax import _native
 from mtm_jax._cache import ensure_compilation_cache
+from mtm_jax.cost import pattern_cost
 from mtm_jax._face import certify, kkt_residual, solve_face
 from mtm_jax._problem import (D2, D2_COLUMNS, base_trajectory, bound_violation,
                                from_columns, magnitude_limits, offset_problem, to_columns)
@@ -127,10 +128,10 @@ def _pins_of(x, lower, upper):
 
 def _solve_status(problem, out, solver: Solver):
     if solver.certifies:
-        return jnp.where(out.converged, Status.SUCCESS, Status.MAX_STEPS)
+        return jnp.where(out.stopped, Status.SUCCESS, Status.MAX_STEPS)
     ok = certify(problem, out.delta, _knots(solver))
     return jnp.where(ok, Status.SUCCESS,
-                     jnp.where(out.converged, Status.NOT_CERTIFIED, Status.MAX_STEPS))
+                     jnp.where(out.stopped, Status.NOT_CERTIFIED, Status.MAX_STEPS))
 
 
 def _prepare(dc, sc, gc, lc, uc):
@@ -150,7 +151,7 @@ def _finish(dc, sc, gc, lc, uc, problem, base, trivial, out, solver):
     kkt = jnp.where(trivial, 0.0, kkt_residual(x - base, problem.lower, problem.upper,
                                                problem.scale))
     # J of the closed form is exactly 0 (the ramp has no second differences).
-    cost = jnp.where(trivial, 0.0, jnp.sum(D2_COLUMNS.mv(dc - x) ** 2, axis=0))
+    cost = jnp.where(trivial, 0.0, pattern_cost(dc, x, axis=0))
     status = _solve_status(problem, out, solver)
     finite = jnp.all(jnp.isfinite(x), axis=0) & jnp.isfinite(cost)
     status = jnp.where((status == Status.SUCCESS) & ~finite, Status.NOT_CERTIFIED, status)

@@ -61,8 +61,9 @@ converged. Anything else is ``converged = False`` with a :class:`mtm_jax.Status`
 (``NO_ROOM``, ``STILL_COLLIDING``, ``SOLVE_FAILED``). The continuous-time path between
 samples is the polyline through them.
 
-Layout: :mod:`mtm_jax.avoid._kernel` holds the jitted planning round and final metrics,
-:mod:`mtm_jax.avoid._rounds` the host loop over rounds; the geometry (distances, collision
+Layout: :mod:`mtm_jax.avoidance._kernel` holds the jitted planning round and final metrics,
+:mod:`mtm_jax.avoidance.options` the options and input checks (shared with re-planning),
+:mod:`mtm_jax.avoidance._rounds` the host loop over rounds; the geometry (distances, collision
 masks, enclosing spheres) is :mod:`mtm_jax.obstacles`.
 """
 
@@ -71,9 +72,9 @@ from __future__ import annotations
 import numpy as np
 
 from mtm_jax import _boundary as v
-from mtm_jax.avoid._rounds import (bounds_arrays, check_options, check_pinned, finish,
-                                   run_rounds)
-from mtm_jax.morph import morph_batch
+from mtm_jax.avoidance._rounds import finish, run_rounds
+from mtm_jax.avoidance.options import bounds_arrays, check_options, check_pinned
+from mtm_jax.morphing import morph_batch
 from mtm_jax.obstacles import Spheres, check_spheres
 from mtm_jax.results import AvoidResult, MorphResult, Status
 
@@ -201,7 +202,7 @@ def avoid_solved(first: MorphResult, demos, obstacles: Spheres, lower, upper, op
     ``morph_batch`` or ``replan_batch``; internal: the package's own entry points call it),
     carrying its certificate: a query whose solve was
     not certified ends ``SOLVE_FAILED`` whatever its avoidance does. ``opts`` from
-    :func:`~mtm_jax.avoid._rounds.check_options`; the pinned samples are checked against
+    :func:`~mtm_jax.avoidance.options.check_options`; the pinned samples are checked against
     the obstacles by the caller, under the caller's argument names."""
     x, demos_b, spheres, lo, hi = _prepare(first.x, demos, obstacles, lower, upper)
     centers, radii = (np.asarray(a) for a in spheres)

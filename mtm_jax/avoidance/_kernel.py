@@ -1,5 +1,5 @@
 """The jitted kernels of obstacle avoidance (Algorithm 2): one planning round for a chunk of
-queries, and the final metrics. The algorithm and its guarantees: :mod:`mtm_jax.avoid`."""
+queries, and the final metrics. The algorithm and its guarantees: :mod:`mtm_jax.avoidance`."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import jax
 import jax.numpy as jnp
 from jax import Array, lax
 
-from mtm_jax._problem import D2, bound_violation
-from mtm_jax.obstacles import _clearance, collision_masks
+from mtm_jax._problem import bound_violation
+from mtm_jax.cost import pattern_cost
+from mtm_jax.obstacles import clearance, collision_masks
 
 #: Relative outward nudge of every corner (see the package docstring).
 ROUNDING = 1e-9
@@ -150,9 +151,9 @@ def plan_round(x, centers, radii, corners, user_lo, user_hi, flip, window, max_i
 @jax.jit
 def final_metrics(x, demos, centers, radii, margin_radii, user_lo, user_hi):
     """Cost J, violation of the user's bounds, clearance and collision-freedom of a chunk."""
-    cost = jnp.sum((D2.mv(demos) - D2.mv(x)) ** 2, axis=1)
+    cost = pattern_cost(demos, x)
     viol = bound_violation(x, user_lo, user_hi, axis=1)
     inert = radii <= 0
-    clear = _clearance(x, centers, jnp.where(inert, -jnp.inf, radii))
-    free = _clearance(x, centers, jnp.where(inert, -jnp.inf, margin_radii)) >= 0.0
+    clear = clearance(x, centers, jnp.where(inert, -jnp.inf, radii))
+    free = clearance(x, centers, jnp.where(inert, -jnp.inf, margin_radii)) >= 0.0
     return cost, viol, clear, free
