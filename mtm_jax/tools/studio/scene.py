@@ -212,7 +212,9 @@ def bounds_of(setup: Setup, demo: np.ndarray, start: np.ndarray, goal: np.ndarra
     """The bounds ``(lower, upper)``, each ``(T, 2)``, or ``(None, None)``.
 
     ``band``: ``line_t +- band_width * chord_deviation(demo)`` with ``line`` the straight
-    line from ``start`` to ``goal`` (``t / (T - 1)`` of the way); ``box``: ``box_lower`` and
+    line from ``start`` to ``goal`` (``t / (T - 1)`` of the way, written ``(1 - s) start +
+    s goal`` so that its ends are the start and goal bit for bit: the band contains them
+    whatever its width); ``box``: ``box_lower`` and
     ``box_upper`` at every sample.
     """
     t = demo.shape[0]
@@ -220,7 +222,7 @@ def bounds_of(setup: Setup, demo: np.ndarray, start: np.ndarray, goal: np.ndarra
         return None, None
     if setup.bounds == "band":
         frac = (np.arange(t) / (t - 1))[:, None]
-        line = start + frac * (goal - start)
+        line = (1.0 - frac) * start + frac * goal
         w = setup.band_width * chord_deviation(demo)
         return line - w, line + w
     if setup.bounds == "box":
