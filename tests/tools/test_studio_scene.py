@@ -23,6 +23,20 @@ def demo_of(shape="GShape", index=0, t=T):
     return load_lasa(shape, resample=t).positions[index]
 
 
+def test_a_zero_width_band_contains_its_start_and_goal_exactly():
+    """Issue #19 item 1 in the studio: start + 1 * (goal - start) != goal in floating point;
+    the band's ends are the start and goal themselves, so even a zero width is feasible."""
+    d = demo_of("Sshape", 1)
+    start, goal = d[0] + [0.1, 0.3], d[-1] + [0.7, -0.1]
+    setup = Setup(shape="Sshape", demo_index=1, start=tuple(start), goal=tuple(goal),
+                  bounds="band", band_width=0.0)
+    lo, hi = sc.bounds_of(setup, d, start, goal)
+    assert np.all(lo[0] == start) and np.all(hi[0] == start)
+    assert np.all(lo[-1] == goal) and np.all(hi[-1] == goal)
+    s = sc.solve(setup)
+    assert s.message is None and s.certified
+
+
 def test_band_is_the_sweeps_band_and_the_morph_is_its_optimum():
     d = demo_of("Sshape", 2)
     start, goal = d[0] + [3.0, -2.0], d[-1] + [-4.0, 5.0]
