@@ -58,8 +58,9 @@ def test_band_is_the_sweeps_band_and_the_morph_is_its_optimum():
     assert s.message is None and s.certified
     span = np.ptp(d, 0).max()
     for j in range(2):  # the KKT conditions, checked with dense numpy linear algebra
+        # (on the bounds the morph was given: pins are samples exactly on them)
         face_error, min_multiplier, violation = kkt_certificate(
-            d[:, j], s.morph[:, j], lo_ref[:, j], hi_ref[:, j])
+            d[:, j], s.morph[:, j], lo[:, j], hi[:, j])
         assert face_error < 1e-9 * span and min_multiplier >= 0 and violation == 0
     assert np.all(s.morph[0] == start) and np.all(s.morph[-1] == goal)
     assert np.all(s.morph >= lo) and np.all(s.morph <= hi)
