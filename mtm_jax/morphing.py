@@ -516,13 +516,17 @@ def _morph_native(demos, starts, goals, lower, upper, solver) -> MorphResult:
 
 @v.numpy_boundary
 def _morph_host(demos, starts, goals, lower, upper, solver) -> MorphResult:
-    """The host path with a JAX backend: values checked, then jitted solves in chunks of at
-    most :data:`CHUNK_SAMPLES` (the solver's later stages only where needed)."""
+    """The host path with a JAX backend: values checked, then jitted solves of batches padded
+    to a power of two, in chunks of at most :data:`CHUNK_SAMPLES` (the solver's later stages
+    only where needed)."""
     demos, starts, goals, lower, upper, shape = _host_inputs(demos, starts, goals, lower, upper)
     bounded = lower is not None or upper is not None
     _check_values(demos, starts, goals, lower, upper, shape)
     b, t, d = shape
-    size = b if b * t * d <= CHUNK_SAMPLES else max(CHUNK_SAMPLES // (t * d), 1)
+    # Batches padded to a power of two (trivial problems): a new batch size compiles only
+    # when it crosses one; beyond CHUNK_SAMPLES, equal chunks.
+    cap = max(CHUNK_SAMPLES // (t * d), 1)
+    size = min(1 << (b - 1).bit_length(), cap)
     parts = []
     for b0 in range(0, b, size):
         b1 = min(b0 + size, b)

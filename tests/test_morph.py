@@ -126,7 +126,7 @@ def test_shared_demo_and_broadcast_bounds():
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_fixed_interior_sample(backend):
-    demo, start, goal, lower, upper = fig2(80)
+    demo, start, goal, lower, upper = fig2(100)  # T = 100 as test_fig2_matches_bvls: one compile
     lower, upper = lower.copy(), upper.copy()
     lower[30] = upper[30] = 0.25  # a via point
     res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
@@ -150,11 +150,11 @@ def test_dissimilarity_matches_formula():
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_not_converged_is_reported(backend):
     rng = np.random.default_rng(7)
-    demos, starts, goals, lower, upper = random_problem(rng, 8, 300, 2)
-    starved = exact_solver(backend, max_steps=1, max_ipm_iterations=2)
+    demos, starts, goals, lower, upper = random_problem(rng, 8, 200, 2)
+    starved = exact_solver(backend, max_steps=4, max_ipm_iterations=2)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=starved)
     good = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
-    assert bool(np.all(good.converged))
+    assert bool(np.all(good.converged)) and not bool(np.all(res.converged))
     wrong = np.max(np.abs(np.asarray(res.x) - np.asarray(good.x)), axis=1) > 1e-6
     assert wrong.any()
     # Every answer that is off is flagged as not converged.
@@ -190,7 +190,7 @@ def test_property_kkt_endpoints_feasible(backend, t, seed, width):
 def test_blocked_solve_equals_one_wide_batch():
     """The JAX backend's blocks (block_size) do not change its answers."""
     rng = np.random.default_rng(8)
-    demos, starts, goals, lower, upper = random_problem(rng, 21, 60, 2)
+    demos, starts, goals, lower, upper = random_problem(rng, 21, 40, 2)
     blocked = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
                                   solver=mtm_jax.Exact(block_size=16, backend="jax"))  # 3 blocks
     wide = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
@@ -204,7 +204,7 @@ def test_blocked_solve_equals_one_wide_batch():
 @pytest.mark.parametrize("method", ["active_set", "interior_point"])
 def test_each_exact_method_alone_is_exact(method, backend):
     rng = np.random.default_rng(9)
-    demos, starts, goals, lower, upper = random_problem(rng, 4, 200, 2)
+    demos, starts, goals, lower, upper = random_problem(rng, 8, 200, 2)
     solver = exact_solver(backend, method=method, max_steps=50)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=solver)
     assert bool(np.all(res.converged))

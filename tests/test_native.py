@@ -46,7 +46,7 @@ def library_certificate(demos, starts, goals, lower, upper, x):
 
 
 def test_kernel_equals_the_jax_backend_on_bounded_lasa_queries():
-    args = lasa_bounded(200, 24, seed=5)
+    args = lasa_bounded(200, 8, seed=5)
     native, oracle = both(args)
     assert np.all(native.converged) and np.any(native.iterations > 1)
     assert_same(native, oracle, args[0])
@@ -57,14 +57,14 @@ def test_kernel_equals_the_jax_backend_on_bounded_lasa_queries():
     assert np.all(library_certificate(*args, native.x)[active])
 
 
-@pytest.mark.parametrize("method", ["auto", "active_set", "interior_point"])
-def test_kernel_equals_the_jax_backend_with_pins_and_two_sided_bounds(method):
+def test_kernel_equals_the_jax_backend_with_pins_and_two_sided_bounds():
+    """(Each method alone on both backends: tests/test_morph.py.)"""
     rng = np.random.default_rng(21)
-    demos, starts, goals, lower, upper = random_problem(rng, 10, 300, 2)
+    demos, starts, goals, lower, upper = random_problem(rng, 8, 200, 2)
     lower, upper = lower.copy(), upper.copy()
     lower[:3, 120] = upper[:3, 120] = 0.5 * (lower[:3, 120] + upper[:3, 120])  # via points
     args = (demos, starts, goals, lower, upper)
-    native, oracle = both(args, method=method, max_steps=60)
+    native, oracle = both(args)
     assert np.any(native.iterations > 2)
     assert_same(native, oracle, demos)
     assert np.all(native.x[:3, 120] == lower[:3, 120])
@@ -72,7 +72,7 @@ def test_kernel_equals_the_jax_backend_with_pins_and_two_sided_bounds(method):
 
 def test_starved_solves_fail_alike_on_both_backends():
     rng = np.random.default_rng(7)
-    args = random_problem(rng, 8, 300, 2)
+    args = random_problem(rng, 8, 200, 2)
     native, oracle = both(args, max_steps=4, max_ipm_iterations=2)
     assert np.any(native.status == Status.MAX_STEPS) and np.any(native.converged)
     # Iterations differ: the JAX backend's host path re-solves every dimension of a query that
@@ -81,7 +81,7 @@ def test_starved_solves_fail_alike_on_both_backends():
 
 
 def test_faces_beyond_max_knots_are_max_steps_on_both_backends():
-    t = 400
+    t = 1000
     s = np.linspace(0, 1, t)
     demo = np.sin(2 * np.pi * 6 * s)[:, None]  # six periods against a flat band: many contacts
     native, oracle = both((demo, [[0.0]], [[0.0]], -0.4, 0.4), max_knots=8)
@@ -118,26 +118,28 @@ def test_numpy_and_xla_bindings_give_the_same_bits_and_broadcast_alike():
 
 
 def test_vmap_nested_vmap_and_gradients_through_the_kernel_match_the_jax_backend():
-    demos, starts, goals, lower, upper = lasa_bounded(80, 6, seed=8)
+    """The kernel's batching rule (vmap, two levels, a shared demo) against morph_batch, and
+    its gradients (its forward, the JAX face map's tangents) against the JAX backend's."""
+    demos, starts, goals, lower, upper = lasa_bounded(40, 6, seed=8)
     jargs = [jnp.asarray(a) for a in (demos, starts, goals, lower, upper)]
-    x = {}
-    grads = {}
+    native = exact_solver("native")
+    batch = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=native)
+    morph = lambda *a: mtm_jax.morph(*a, solver=native)
+    np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(morph))(*jargs).x), batch.x)
+    inner = jax.vmap(morph, in_axes=(None, 0, 0, 0, 0))  # queries split (2, 3), demo shared
+    outer = jax.jit(jax.vmap(inner, in_axes=(0, 0, 0, 0, 0)))
+    split = lambda a: a.reshape((2, 3) + a.shape[1:])
+    nested = outer(jargs[0][::3], split(jargs[1]), split(jargs[2]), split(jargs[3]),
+                   split(jargs[4])).x
+    shared = mtm_jax.morph_batch(np.repeat(demos[::3], 3, axis=0), starts, goals, lower, upper,
+                                 solver=native)
+    np.testing.assert_array_equal(np.asarray(nested).reshape(shared.x.shape), shared.x)
     weights = jnp.asarray(np.random.default_rng(0).normal(size=demos.shape))
+    grads = {}
     for backend in ("native", "jax"):
         solver = exact_solver(backend)
-        morph = lambda *a: mtm_jax.morph(*a, solver=solver)
-        x[backend] = np.asarray(jax.jit(jax.vmap(morph))(*jargs).x)
-        # Two levels of vmap: queries split into (2, 3), the demo shared by the inner level.
-        inner = jax.vmap(morph, in_axes=(None, 0, 0, 0, 0))
-        outer = jax.vmap(inner, in_axes=(0, 0, 0, 0, 0))
-        split = lambda a: a.reshape((2, 3) + a.shape[1:])
-        nested = outer(jargs[0][::3], split(jargs[1]), split(jargs[2]), split(jargs[3]),
-                       split(jargs[4])).x
-        np.testing.assert_allclose(
-            np.asarray(nested).reshape(x[backend].shape)[::3], x[backend][::3], atol=1e-12)
         loss = lambda *a: jnp.sum(weights * mtm_jax.morph_batch(*a, solver=solver).x)
         grads[backend] = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))(*jargs)
-    np.testing.assert_allclose(x["native"], x["jax"], atol=1e-12)
     for g_native, g_jax in zip(grads["native"], grads["jax"]):
         np.testing.assert_allclose(np.asarray(g_native), np.asarray(g_jax), atol=1e-9)
 
@@ -167,7 +169,7 @@ def test_invalid_inputs_under_a_trace_are_their_status_never_success(backend):
     """Issue #18 items 1, 2 and 9 on the traced path: an infinite bound on the wrong side, a
     finite bound whose arithmetic overflows, a subnormal problem: INFEASIBLE or OUT_OF_RANGE,
     x NaN, and the other problems of the batch solved as usual."""
-    t, b = 30, 6
+    t, b = 40, 6
     s = np.linspace(0, 1, t)
     demo = np.stack([np.sin(2 * np.pi * s)] * b)[..., None]
     lower = np.full((b, t, 1), -2.0)

@@ -135,11 +135,14 @@ def test_host_solver_refuses_a_trace():
 
 
 def test_large_batches_are_solved_in_equal_chunks(monkeypatch):
+    """The JAX backend's host path: chunks of at most CHUNK_SAMPLES (the native kernel needs
+    none: it keeps only its outputs)."""
     rng = np.random.default_rng(6)
     args = random_problem(rng, 7, 50, 2)
-    whole = mtm_jax.morph_batch(*args)
+    solver = mtm_jax.Exact(backend="jax")
+    whole = mtm_jax.morph_batch(*args, solver=solver)
     monkeypatch.setattr(morph_module, "CHUNK_SAMPLES", 3 * 50 * 2)  # chunks of 3 queries
-    chunked = mtm_jax.morph_batch(*args)
+    chunked = mtm_jax.morph_batch(*args, solver=solver)
     np.testing.assert_array_equal(chunked.x, whole.x)
     np.testing.assert_array_equal(chunked.status, whole.status)
 
