@@ -23,10 +23,9 @@ bounds:
   relative_width: 0.7
 solver:
   name: exact
-chunk_size: 128         # 164 chunks (the last one padded); one compilation for the whole sweep. 128 queries
-                        # of T = 1000) keep the solver's arrays in a CPU core's L2 cache: measured
-                        # ~2x the throughput of chunks of 1050 on this 2-core CPU. On a GPU, use
-                        # larger chunks (thousands of queries).
+chunk_size: 700         # one shape (7 demos x 100 queries) per chunk: 30 chunks, one solver call
+                        # each; a shape's trajectory file and figure are written as soon as its
+                        # chunk is solved (while the next is solved and the figures drawn).
 output:
   dir: results/lasa_generalization
   trajectories: true

@@ -121,23 +121,28 @@ def pyplot():
 FIGURE_FORMATS = ("png", "pdf", "svg")
 
 
-def save_figure(fig, path: str | Path, *, dpi: int = 110, tight: bool = False) -> Path:
+def save_figure(fig, path: str | Path, *, dpi: int = 110, tight: bool = False,
+                close: bool = True) -> Path:
     """Save ``fig`` atomically in the format of ``path``'s suffix (``.png``, ``.pdf`` or
     ``.svg``; ``dpi`` sets the resolution of a PNG and of the rasterized parts of the
-    others) and close it; returns the path."""
+    others) and (with ``close``) close it; returns the path. PNGs use zlib level 1: a few
+    more bytes, a fraction of the time of the default level."""
     fmt = Path(path).suffix.lower().lstrip(".")
     try:
         if fmt not in FIGURE_FORMATS:
             raise ValueError(f"path: expected a figure file ending in "
                              f"{', '.join('.' + f for f in FIGURE_FORMATS)}, got {path}")
         kw = {"bbox_inches": "tight"} if tight else {}
+        if fmt == "png":
+            kw["pil_kwargs"] = {"compress_level": 1}
         # a fixed date in PDF/SVG metadata: the same figure gives the same bytes
         meta = {"Creator": "mtm-jax", **({"CreationDate": None} if fmt == "pdf" else
                                          {"Date": None} if fmt == "svg" else {})}
         return write_atomic(path, lambda f: fig.savefig(f, format=fmt, dpi=dpi,
                                                         metadata=meta, **kw))
     finally:
-        pyplot().close(fig)
+        if close:
+            pyplot().close(fig)
 
 
 def quantity(value: float, unit: str = "", digits: int = 3) -> str:

@@ -127,9 +127,15 @@ class RunChunks:
             return PartState.OK if covered else PartState.CORRUPT
         return xs
 
-    def save(self, k: int, metrics: dict[str, np.ndarray], x: np.ndarray) -> None:
+    def save(self, k: int, metrics: dict[str, np.ndarray], x: np.ndarray | None) -> None:
+        """Chunk ``k``'s parts: ``x`` (None: its shapes' trajectory files hold it), then the
+        metrics."""
         meta = self.meta(k)
-        self.store.save(x_rel(self.run.name, k), _npy_bytes(x), numbers=self.numbers, meta=meta)
+        if x is not None:
+            self.store.save(x_rel(self.run.name, k), _npy_bytes(x), numbers=self.numbers,
+                            meta=meta)
+        else:
+            self.drop_x(k)  # an older copy
         self.store.save_arrays(metrics_rel(self.run.name, k), metrics, numbers=self.numbers,
                                meta=meta)
 
@@ -207,14 +213,53 @@ _WHY = {PartState.CORRUPT: "failed verification (bytes differ from the sha256 in
                          "core's source changed)"}
 
 
+class ShapeAssembler:
+    """Whole shapes' trajectories from the chunks this process solves: ``ready(i, x)`` with
+    ``x (n_demos, n_queries, T, D)`` once shape ``i``'s last query is in, so that its outputs
+    are written (and its figure drawn) during the solve of the next chunks."""
+
+    def __init__(self, chunks: RunChunks, ready: Callable[[int, np.ndarray], None]):
+        self.chunks, self.ready = chunks, ready
+        self.parts: dict[int, np.ndarray] = {}
+        self.filled: dict[int, int] = {}
+
+    def add(self, k: int, x: np.ndarray) -> bool:
+        """Chunk ``k``'s trajectories (storage dtype); True if every shape it touches was
+        completed now (and handed to ``ready``)."""
+        chunks = self.chunks
+        qs = chunks.qs
+        n_s, n_d, n_q, dim = qs.starts.shape
+        t = qs.demos.shape[2]
+        a, b = chunks.plan.bounds(k)
+        whole = True
+        for i in chunks.shapes_of(k):
+            sa, sb = i * chunks.per_shape, (i + 1) * chunks.per_shape
+            lo, hi = max(a, sa), min(b, sb)
+            if i not in self.parts:
+                self.parts[i] = np.empty((chunks.per_shape, t, dim), x.dtype)
+                self.filled[i] = 0
+            self.parts[i][lo - sa:hi - sa] = x[lo - a:hi - a]
+            self.filled[i] += hi - lo
+            if self.filled[i] == chunks.per_shape:
+                self.ready(i, self.parts.pop(i).reshape(n_d, n_q, t, dim))
+                del self.filled[i]
+            else:
+                whole = False
+        return whole
+
+
 def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], ChunkSolver],
                  file: str, progress, log, rank: int = 0, world: int = 1,
-                 poll: Callable[[], None] = lambda: None) -> int:
+                 poll: Callable[[], None] = lambda: None,
+                 ready: Callable[[int, np.ndarray], None] | None = None) -> int:
     """Solve the run's unfinished chunks ``k`` owned by this process (``k % world ==
     rank``), writing each as it finishes; returns the number of finished chunks reused.
 
     ``chunk_solver`` may be a callable that builds it (only called if there is work);
-    ``poll`` is called after each chunk (it raises to stop, e.g. another process died)."""
+    ``poll`` is called after each chunk (it raises to stop, e.g. another process died);
+    ``ready(i, x)`` is called with each shape whose chunks this call solved, once its last
+    chunk is in (:class:`ShapeAssembler`; it writes the shape's trajectory file, so a chunk
+    whose shapes are all complete keeps no ``.x.npy`` of its own)."""
     run, qs, plan = chunks.run, chunks.qs, chunks.plan
     group, starts, goals = qs.flat()
     t, dim = qs.demos.shape[2:]
@@ -245,6 +290,7 @@ def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], Chu
         return reused
     solver = chunk_solver() if callable(chunk_solver) and not isinstance(chunk_solver, ChunkSolver) \
         else chunk_solver
+    assembler = ShapeAssembler(chunks, ready) if ready is not None else None
     pending = None
     for k in todo:
         a, b = plan.bounds(k)
@@ -254,18 +300,23 @@ def solve_chunks(chunks: RunChunks, chunk_solver: ChunkSolver | Callable[[], Chu
         # Dispatch chunk k (asynchronous) before waiting for the previous one.
         started = (k, a, b, _dispatch(run, flat, idx, solver, file))
         if pending is not None:
-            _finish(chunks, pending, progress)
+            _finish(chunks, pending, progress, assembler)
             poll()
         pending = started
     if pending is not None:
-        _finish(chunks, pending, progress)
+        _finish(chunks, pending, progress, assembler)
     return reused
 
 
-def _finish(chunks: RunChunks, pending, progress) -> None:
+def _finish(chunks: RunChunks, pending, progress, assembler: ShapeAssembler | None) -> None:
+    """Write a solved chunk: its shapes' outputs where it completes them (``assembler``),
+    its ``.x.npy`` unless their trajectory files now hold it, then its metrics (last: their
+    presence means the chunk is complete)."""
     k, a, b, work = pending
     metrics, x = chunk_metrics(work, b - a, chunks.run.dtype)
-    chunks.save(k, metrics, x)
+    whole = assembler is not None and assembler.add(k, x)
+    covered = whole and all(chunks.trajectory_ok(i) for i in chunks.shapes_of(k))
+    chunks.save(k, metrics, None if covered else x)
     progress.update(b - a)
 
 

@@ -65,11 +65,9 @@ def _limits(p: ShapePanel, demos) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def _draw_boxes(ax, lower: np.ndarray, upper: np.ndarray, view_lo, view_hi) -> None:
+def _box_polygons(lower: np.ndarray, upper: np.ndarray, view_lo, view_hi) -> np.ndarray:
     """The union of the per-sample boxes of some trajectories, ``lower``/``upper``
-    ``(n, T, 2)``, as one filled collection (infinite sides reach past the view)."""
-    from matplotlib.collections import PolyCollection
-
+    ``(n, T, 2)``, as ``(m, 4, 2)`` rectangles (infinite sides reach past the view)."""
     far = 10.0 * float(np.max(view_hi - view_lo)) + 1.0
     lo = np.where(np.isfinite(lower), lower, view_lo - far)
     hi = np.where(np.isfinite(upper), upper, view_hi + far)
@@ -83,45 +81,64 @@ def _draw_boxes(ax, lower: np.ndarray, upper: np.ndarray, view_lo, view_hi) -> N
         hi = pad(hi).reshape(len(hi), -1, step, 2).max(axis=2)
         boxed = pad(boxed[..., None])[..., 0].reshape(len(boxed), -1, step).any(axis=2)
     lo, hi = lo[boxed], hi[boxed]
-    if not len(lo):
-        return
-    polys = np.stack([np.stack([lo[:, 0], lo[:, 1]], -1), np.stack([hi[:, 0], lo[:, 1]], -1),
-                      np.stack([hi[:, 0], hi[:, 1]], -1), np.stack([lo[:, 0], hi[:, 1]], -1)],
-                     axis=1)
-    ax.add_collection(PolyCollection(polys, facecolors=BOUND_COLOR, edgecolors="none",
-                                     zorder=0, rasterized=True))
+    return np.stack([np.stack([lo[:, 0], lo[:, 1]], -1), np.stack([hi[:, 0], lo[:, 1]], -1),
+                     np.stack([hi[:, 0], hi[:, 1]], -1), np.stack([lo[:, 0], hi[:, 1]], -1)],
+                    axis=1)
+
+
+class _PlaneArtists:
+    """One plane panel's artists (few: one collection of curves per colour, one marker set
+    per kind; matplotlib's cost grows with the artists, not the points), made once and
+    given new data by :meth:`show`, so that a figure can be drawn again for another shape."""
+
+    def __init__(self, ax):
+        from matplotlib.collections import LineCollection, PolyCollection
+
+        self.ax = ax
+        self.boxes = ax.add_collection(PolyCollection([], facecolors=BOUND_COLOR,
+                                                      edgecolors="none", zorder=0,
+                                                      rasterized=True))
+        self.repro = ax.add_collection(LineCollection([], colors=REPRO_COLOR, linewidths=0.9,
+                                                      alpha=0.9, zorder=1))
+        self.demo = ax.add_collection(LineCollection([], colors=DEMO_COLOR, linewidths=1.4,
+                                                     zorder=2))
+        kw = dict(ls="none", zorder=3)
+        self.demo_start, = ax.plot([], [], "o", mfc="none", mec=DEMO_COLOR, ms=5, **kw)
+        self.demo_goal, = ax.plot([], [], "*", color=DEMO_COLOR, ms=7, **kw)
+        self.repro_start, = ax.plot([], [], "o", mfc="none", mec=REPRO_COLOR, ms=4, **kw)
+        self.repro_goal, = ax.plot([], [], "*", color=REPRO_COLOR, ms=6, **kw)
+        ax.set_aspect("equal", adjustable="box")
+        ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=4)  # matplotlib's cost is in its tick objects
+
+    def show(self, p: ShapePanel, demos=None, show_repro: bool = True) -> None:
+        """Demos ``demos`` (indices; default all) in blue, with their reproductions in red
+        and the bounds of those reproductions."""
+        demos = list(range(len(p.demos)) if demos is None else demos)
+        repro = show_repro and p.x.size > 0
+        view_lo, view_hi = _limits(p if repro else p._replace(x=p.x[:, :0]), demos)
+        self.demo.set_segments(p.demos[demos, :, :2])
+        ends = p.demos[demos]
+        self.demo_start.set_data(ends[:, 0, 0], ends[:, 0, 1])
+        self.demo_goal.set_data(ends[:, -1, 0], ends[:, -1, 1])
+        polys = np.zeros((0, 4, 2))
+        if repro and p.bounds is not None:  # of every reproduction shown
+            lo, hi = (b[demos].reshape(-1, *b.shape[2:]) for b in p.bounds)
+            polys = _box_polygons(lo, hi, view_lo, view_hi)
+        self.boxes.set_verts(polys)
+        self.repro.set_segments(p.x[demos].reshape(-1, *p.x.shape[2:])[..., :2] if repro
+                                else [])
+        s = p.starts[demos].reshape(-1, 2) if repro else np.zeros((0, 2))
+        g = p.goals[demos].reshape(-1, 2) if repro else np.zeros((0, 2))
+        self.repro_start.set_data(s[:, 0], s[:, 1])
+        self.repro_goal.set_data(g[:, 0], g[:, 1])
+        self.ax.set_xlim(view_lo[0], view_hi[0])
+        self.ax.set_ylim(view_lo[1], view_hi[1])
 
 
 def _draw_plane(ax, p: ShapePanel, demos=None, show_repro: bool = True) -> None:
-    """Demos ``demos`` (indices; default all) in blue, with their reproductions in red and
-    the bounds of those reproductions. Few artists (one collection of curves per colour,
-    one marker set per kind): matplotlib's cost grows with the artists, not the points."""
-    from matplotlib.collections import LineCollection
-
-    demos = list(range(len(p.demos)) if demos is None else demos)
-    view_lo, view_hi = _limits(p if show_repro else p._replace(x=p.x[:, :0]), demos)
-    ax.add_collection(LineCollection(p.demos[demos, :, :2], colors=DEMO_COLOR, linewidths=1.4,
-                                     zorder=2))
-    ends = p.demos[demos]
-    ax.plot(ends[:, 0, 0], ends[:, 0, 1], "o", mfc="none", mec=DEMO_COLOR, ms=5, ls="none",
-            zorder=3)
-    ax.plot(ends[:, -1, 0], ends[:, -1, 1], "*", color=DEMO_COLOR, ms=7, ls="none", zorder=3)
-    if show_repro and p.x.size:
-        if p.bounds is not None:  # of every reproduction shown
-            lo, hi = (b[demos].reshape(-1, *b.shape[2:]) for b in p.bounds)
-            _draw_boxes(ax, lo, hi, view_lo, view_hi)
-        ax.add_collection(LineCollection(p.x[demos].reshape(-1, *p.x.shape[2:])[..., :2],
-                                         colors=REPRO_COLOR, linewidths=0.9, alpha=0.9,
-                                         zorder=1))
-        s = p.starts[demos].reshape(-1, 2)
-        g = p.goals[demos].reshape(-1, 2)
-        ax.plot(s[:, 0], s[:, 1], "o", mfc="none", mec=REPRO_COLOR, ms=4, ls="none", zorder=3)
-        ax.plot(g[:, 0], g[:, 1], "*", color=REPRO_COLOR, ms=6, ls="none", zorder=3)
-    ax.set_xlim(view_lo[0], view_hi[0])
-    ax.set_ylim(view_lo[1], view_hi[1])
-    ax.set_aspect("equal", adjustable="box")
-    ax.tick_params(labelsize=7)
-    ax.locator_params(nbins=4)  # matplotlib's cost is in its tick objects
+    """:class:`_PlaneArtists` of ``p`` on a new axes."""
+    _PlaneArtists(ax).show(p, demos, show_repro)
 
 
 def _draw_series(ax, p: ShapePanel, dim: int, demos=None) -> None:
@@ -175,42 +192,64 @@ def _legend_handles(plane: bool, bounds: bool, few: bool = False):
     return handles
 
 
+class _ShapeFigure:
+    """The plane layout of :func:`save_shape_figure` for ``n`` panels, built once (axes,
+    ticks, legend: most of a figure's cost) and drawn again for every shape of that layout."""
+
+    def __init__(self, n: int, has_bounds: bool, unit: str):
+        plt = pyplot()
+        self.n = n
+        cols = min(n, 4)
+        rows = math.ceil(n / cols)
+        self.fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.2 * rows + 1.3),
+                                      squeeze=False)
+        _layout(self.fig, top_in=0.75, bottom_in=0.95)
+        axes = axes.ravel()
+        self.panels = [_PlaneArtists(ax) for ax in axes[:n]]
+        for ax in axes[n:]:
+            ax.axis("off")
+        for r in range(rows):
+            axes[r * cols].set_ylabel(_label("y", unit), fontsize=8)
+        for ax in axes[max(0, n - cols):n]:
+            ax.set_xlabel(_label("x", unit), fontsize=8)
+        self.fig.legend(handles=_legend_handles(True, has_bounds), loc="lower center",
+                        ncol=6 if cols >= 4 else 3, fontsize=8, frameon=False)
+        self.title = self.fig.suptitle("", fontsize=10,
+                                       y=1 - 0.08 / self.fig.get_size_inches()[1], va="top")
+
+    def save(self, panel: ShapePanel, path, heading: str, dpi: int) -> Path:
+        self.panels[0].show(panel, show_repro=False)
+        self.panels[0].ax.set_title("all demos", fontsize=9)
+        for i, art in enumerate(self.panels[1:]):
+            art.show(panel, demos=[i])
+            art.ax.set_title(f"demo {i}: {panel.x.shape[1]} reproductions", fontsize=9)
+        self.title.set_text(heading)
+        return save_figure(self.fig, path, dpi=dpi, close=False)
+
+
+_SHAPE_FIGURES: dict = {}  # per process: (n, bounds, unit) -> _ShapeFigure
+
+
 def save_shape_figure(panel: ShapePanel, path, title: str = "", dpi: int = 110) -> Path:
     """One shape, as in Fig. 5: all its demos, then each demo (blue) with its
     reproductions (red) and their bounds; for ``D != 2`` one row per dimension over the
-    sample index. Written atomically, in the format of ``path``'s suffix."""
-    plt = pyplot()
+    sample index. Written atomically, in the format of ``path``'s suffix. The plane layout
+    is built once per process and drawn again for the next shape of the same layout."""
     dim = panel.demos.shape[-1]
     heading = f"{panel.name}, in {title}" if title else panel.name
     has_bounds = panel.bounds is not None and panel.x.size > 0
     if dim == 2:
-        n = len(panel.demos) + 1
-        cols = min(n, 4)
-        rows = math.ceil(n / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.2 * rows + 1.3),
-                                 squeeze=False)
-        _layout(fig, top_in=0.75, bottom_in=0.95)
-        axes = axes.ravel()
-        _draw_plane(axes[0], panel, show_repro=False)
-        axes[0].set_title("all demos", fontsize=9)
-        for i in range(len(panel.demos)):
-            _draw_plane(axes[i + 1], panel, demos=[i])
-            axes[i + 1].set_title(f"demo {i}: {panel.x.shape[1]} reproductions", fontsize=9)
-        for ax in axes[n:]:
-            ax.axis("off")
-        for r in range(rows):
-            axes[r * cols].set_ylabel(_label("y", panel.unit), fontsize=8)
-        for ax in axes[max(0, n - cols):n]:
-            ax.set_xlabel(_label("x", panel.unit), fontsize=8)
-        fig.legend(handles=_legend_handles(True, has_bounds), loc="lower center",
-                   ncol=6 if cols >= 4 else 3, fontsize=8, frameon=False)
-    else:
-        fig, axes = plt.subplots(dim, 1, figsize=(7, 2.8 * dim + 1.4), squeeze=False)
-        _layout(fig, top_in=0.75, bottom_in=1.05, left_in=0.8)
-        for d in range(dim):
-            _draw_series(axes[d, 0], panel, d)
-        fig.legend(handles=_legend_handles(False, has_bounds, panel.demos.shape[1] <= 200),
-                   loc="lower center", ncol=3, fontsize=8, frameon=False)
+        key = (len(panel.demos) + 1, has_bounds, panel.unit)
+        if key not in _SHAPE_FIGURES:
+            _SHAPE_FIGURES[key] = _ShapeFigure(*key)
+        return _SHAPE_FIGURES[key].save(panel, path, heading, dpi)
+    plt = pyplot()
+    fig, axes = plt.subplots(dim, 1, figsize=(7, 2.8 * dim + 1.4), squeeze=False)
+    _layout(fig, top_in=0.75, bottom_in=1.05, left_in=0.8)
+    for d in range(dim):
+        _draw_series(axes[d, 0], panel, d)
+    fig.legend(handles=_legend_handles(False, has_bounds, panel.demos.shape[1] <= 200),
+               loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(heading, fontsize=10, y=1 - 0.08 / fig.get_size_inches()[1], va="top")
     return save_figure(fig, path, dpi=dpi)
 

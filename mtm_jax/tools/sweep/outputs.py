@@ -66,72 +66,101 @@ def _shape_x(chunks: RunChunks, i: int, cache: dict) -> np.ndarray:
     return x.reshape(n_d, n_q, t, dim)
 
 
-def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs: FigureSpec,
-                      title: str, progress, pool=None) -> list[str]:
-    """Trajectory files (those that do not verify), figures, and the deletion of the
-    chunks' ``.x.npy`` once covered; returns the figure paths (relative to the store).
-    Figures are drawn by ``pool`` (from :func:`figure_pool`) where given, else here."""
-    run, qs, store = chunks.run, chunks.qs, chunks.store
-    n_s, n_d, n_q, dim = qs.starts.shape
-    t = qs.demos.shape[2]
-    k_show = min(figs.queries_per_demo, n_q)
-    fig_dir = Path("figures") / run.name
-    figures, panels, cache = [], [], {}
-    pending = []
-    for i, shape in enumerate(qs.shapes):
-        write = output.trajectories and not chunks.trajectory_ok(i)
-        if write or figs.enabled:
-            x = _shape_x(chunks, i, cache)
-        if write:
+class RunOutputs:
+    """A run's trajectory files and figures, written shape by shape: during the solve, as
+    soon as a shape's last chunk is solved (:meth:`shape_ready`, the chunks' ``ready``
+    hook), and by :meth:`finish` for the shapes left (chunks reused from an earlier run).
+    Figures are drawn by ``pool`` (from :func:`figure_pool`) where given, else here.
+
+    Args:
+        chunks: the run's chunks.
+        cfg_file: the config's path (for errors of the bounds).
+        output, figs: the config's output and figure settings.
+        title: the figures' title.
+        pool: worker processes for the figures, or None.
+    """
+
+    def __init__(self, chunks: RunChunks, cfg_file: str, output: OutputSpec, figs: FigureSpec,
+                 title: str, pool=None):
+        self.chunks, self.cfg_file, self.output, self.figs = chunks, cfg_file, output, figs
+        self.title, self.pool = title, pool
+        self.figures: list[str] = []
+        self.panels: dict[int, ShapePanel] = {}
+        self.pending = []
+        self.done: set[int] = set()
+
+    def shape_ready(self, i: int, x: np.ndarray) -> None:
+        """Shape ``i``'s trajectories ``x (n_demos, n_queries, T, D)`` (storage dtype) are
+        solved: write its trajectory file (unless it verifies) and start its figure."""
+        chunks, qs, store, figs = self.chunks, self.chunks.qs, self.chunks.store, self.figs
+        run = chunks.run
+        shape = qs.shapes[i]
+        if self.output.trajectories and not chunks.trajectory_ok(i):
             arrays = {"x": x, "starts": qs.starts[i], "goals": qs.goals[i],
                       "demos": qs.demos[i], "times": qs.times[i],
                       "demo_indices": qs.demo_ids[i]}
             store.save(trajectory_rel(run.name, shape), npz_bytes(arrays),
                        numbers=chunks.numbers, meta=chunks.trajectory_meta(i))
             chunks.mark_trajectory_ok(i)
-        if output.trajectories:  # drop the chunks' copies the trajectory files now hold
-            for k in chunks.chunks_of(i):
-                if all(chunks.trajectory_ok(j) for j in chunks.shapes_of(k)) and \
-                        store.path(x_rel(run.name, k)).exists():
-                    cache.pop(k, None)
-                    chunks.drop_x(k)
-        if figs.enabled:
-            bounds = None
-            lo_b, hi_b = build_bounds(
-                run, np.repeat(qs.demos[i], k_show, axis=0),
-                qs.starts[i, :, :k_show].reshape(-1, dim),
-                qs.goals[i, :, :k_show].reshape(-1, dim), cfg_file) if k_show else (None, None)
-            if lo_b is not None:
-                shape4 = (n_d, k_show, t, dim)
-                bounds = (np.broadcast_to(lo_b, (n_d * k_show, t, dim)).reshape(shape4),
-                          np.broadcast_to(hi_b, (n_d * k_show, t, dim)).reshape(shape4))
-            panel = ShapePanel(shape, qs.demos[i], np.asarray(x[:, :k_show], np.float64),
-                               qs.starts[i, :, :k_show], qs.goals[i, :, :k_show], bounds,
-                               qs.unit)
-            panels.append(panel)
-            if figs.per_shape:
-                rel = fig_dir / figs.file(shape)
-                if pool is None:
-                    save_shape_figure(panel, store.path(rel), title, figs.dpi)
-                else:
-                    pending.append(pool.submit(save_shape_figure, panel, store.path(rel), title,
-                                               figs.dpi))
-                figures.append(rel.as_posix())
-        if pool is None:
-            progress.update(1)
-    if figs.enabled and figs.overview:
-        rel = fig_dir / figs.file("overview")
-        if pool is None:
-            save_overview(panels, store.path(rel), title, figs.dpi)
-        else:
-            pending.append(pool.submit(save_overview, panels, store.path(rel), title, figs.dpi))
-        figures.append(rel.as_posix())
-    if pool is not None:
-        for done in as_completed(pending):
-            done.result()
-            if done is not pending[-1] or not figs.overview:
+        self.done.add(i)
+        if not figs.enabled:
+            return
+        n_s, n_d, n_q, dim = qs.starts.shape
+        t = qs.demos.shape[2]
+        k_show = min(figs.queries_per_demo, n_q)
+        bounds = None
+        lo_b, hi_b = build_bounds(
+            run, np.repeat(qs.demos[i], k_show, axis=0),
+            qs.starts[i, :, :k_show].reshape(-1, dim),
+            qs.goals[i, :, :k_show].reshape(-1, dim), self.cfg_file) if k_show else (None, None)
+        if lo_b is not None:
+            shape4 = (n_d, k_show, t, dim)
+            bounds = (np.broadcast_to(lo_b, (n_d * k_show, t, dim)).reshape(shape4),
+                      np.broadcast_to(hi_b, (n_d * k_show, t, dim)).reshape(shape4))
+        panel = ShapePanel(shape, qs.demos[i], np.asarray(x[:, :k_show], np.float64),
+                           qs.starts[i, :, :k_show], qs.goals[i, :, :k_show], bounds, qs.unit)
+        self.panels[i] = panel
+        if figs.per_shape:
+            rel = Path("figures") / run.name / figs.file(shape)
+            if self.pool is None:
+                save_shape_figure(panel, store.path(rel), self.title, figs.dpi)
+            else:
+                self.pending.append(self.pool.submit(save_shape_figure, panel, store.path(rel),
+                                                     self.title, figs.dpi))
+            self.figures.append(rel.as_posix())
+
+    def finish(self, progress) -> list[str]:
+        """The shapes not written during the solve, the overview, the deletion of the chunks'
+        ``.x.npy`` the trajectory files now hold; waits for the figures. Returns the figure
+        paths (relative to the store), per-shape figures in the shapes' order."""
+        chunks, figs, store = self.chunks, self.figs, self.chunks.store
+        cache: dict = {}
+        for i in range(len(chunks.qs.shapes)):
+            if i not in self.done and (figs.enabled or (
+                    self.output.trajectories and not chunks.trajectory_ok(i))):
+                self.shape_ready(i, _shape_x(chunks, i, cache))
+            if self.pool is None:
                 progress.update(1)
-    return figures
+        if self.output.trajectories:  # drop the chunks' copies the trajectory files hold
+            chunks.drop_covered_x()
+        order = {rel: n for n, rel in enumerate(
+            (Path("figures") / chunks.run.name / figs.file(s)).as_posix()
+            for s in chunks.qs.shapes)}
+        self.figures.sort(key=order.get)
+        if figs.enabled and figs.overview:
+            rel = Path("figures") / chunks.run.name / figs.file("overview")
+            panels = [self.panels[i] for i in sorted(self.panels)]
+            if self.pool is None:
+                save_overview(panels, store.path(rel), self.title, figs.dpi)
+            else:
+                self.pending.append(self.pool.submit(save_overview, panels, store.path(rel),
+                                                     self.title, figs.dpi))
+            self.figures.append(rel.as_posix())
+        if self.pool is not None:
+            for done in as_completed(self.pending):
+                done.result()
+            progress.update(len(chunks.qs.shapes))
+        return self.figures
 
 
 def figure_pool(n_figures: int) -> ProcessPoolExecutor | None:
@@ -209,4 +238,4 @@ def aggregate(per_query: dict, n_queries: int, dim: int) -> dict:
 
 
 __all__ = ["aggregate", "figure_pool", "join_tables", "run_metrics", "table_columns",
-           "write_run_outputs"]
+           "RunOutputs"]

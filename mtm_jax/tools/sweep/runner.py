@@ -62,7 +62,7 @@ from mtm_jax.tools.sweep.outputs import (
     run_metrics,
     table_columns,
     figure_pool,
-    write_run_outputs,
+    RunOutputs,
 )
 from mtm_jax.tools.sweep.queries import build_queries
 
@@ -215,7 +215,7 @@ def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, de
 
     n_devices = len(devices) if devices is not None else _local_device_count()
     total = sum(qs.n_queries for qs in query_sets)
-    all_chunks, solve_s, reused = [], {}, {}
+    all_chunks, all_outputs, solve_s, reused = [], [], {}, {}
     n_figures = sum(len(qs.shapes) + 1 for qs in query_sets) \
         if rank == 0 and cfg.figures.enabled and cfg.figures.per_shape else 0
     pool = figure_pool(n_figures)
@@ -224,9 +224,15 @@ def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, de
             for run, qs in zip(cfg.runs, query_sets):
                 chunks = RunChunks(store, run, qs, plan(run.chunk_size, qs.n_queries, n_devices))
                 all_chunks.append(chunks)
+                # One process: each shape's outputs as soon as it is solved (figures drawn
+                # by the pool meanwhile); several: process 0 writes them all at the end.
+                outputs = RunOutputs(chunks, cfg.file, cfg.output, cfg.figures,
+                                     _title(cfg.name, run), pool) if rank == 0 else None
+                all_outputs.append(outputs)
                 t0 = time.perf_counter()
-                reused[run.name] = solve_chunks(chunks, chunk_solver(run), cfg.file, bar, log,
-                                                rank, world, poll=check)
+                reused[run.name] = solve_chunks(
+                    chunks, chunk_solver(run), cfg.file, bar, log, rank, world, poll=check,
+                    ready=outputs.shape_ready if outputs is not None and world == 1 else None)
                 if world > 1 and rank == 0:
                     wait_for_chunks(chunks, processes, bar, log)
                 solve_s[run.name] = time.perf_counter() - t0
@@ -245,8 +251,8 @@ def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, de
                 r["chunks_reused"] = reused.get(r["name"], r.get("chunks_reused"))
             return SweepResult(out, store.path(done["table"]), done)
         try:
-            return _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started,
-                                  progress, log, solvers, pool, world)
+            return _write_outputs(store, cfg, all_chunks, all_outputs, solve_s, reused, digest,
+                                  started, progress, log, solvers, world)
         except KeyboardInterrupt:
             raise Interrupted(
                 "interrupted while writing the outputs; all "
@@ -270,16 +276,14 @@ def _local_device_count() -> int:
     return len(jax.local_devices())
 
 
-def _write_outputs(store, cfg, all_chunks, solve_s, reused, digest, started, progress, log,
-                   solvers, pool, world) -> SweepResult:
+def _write_outputs(store, cfg, all_chunks, all_outputs, solve_s, reused, digest, started,
+                   progress, log, solvers, world) -> SweepResult:
     runs_summary, columns, figures = [], [], []
     n_units = sum(len(c.qs.shapes) for c in all_chunks)
     with Progress(n_units, f"{cfg.name}: outputs", "shape", mode=progress) as bar:
-        for chunks in all_chunks:
+        for chunks, outputs in zip(all_chunks, all_outputs):
             run, qs = chunks.run, chunks.qs
-            title = _title(cfg.name, run)
-            figures += write_run_outputs(chunks, cfg.file, cfg.output, cfg.figures, title, bar,
-                                         pool)
+            figures += outputs.finish(bar)
             per_query = run_metrics(chunks)
             columns.append(table_columns(run, qs, per_query))
             agg = aggregate(per_query, qs.n_queries, qs.starts.shape[-1])
