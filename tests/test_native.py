@@ -188,3 +188,40 @@ def test_invalid_inputs_under_a_trace_are_their_status_never_success(backend):
     status = np.asarray(res.status)[:, 0]
     assert list(status) == [Status.INFEASIBLE] * 3 + [Status.OUT_OF_RANGE] * 2 + [Status.SUCCESS]
     assert np.all(np.isnan(np.asarray(res.x)[:5])) and np.all(np.isfinite(np.asarray(res.x)[5]))
+
+
+def test_without_the_kernel_the_jax_path_runs_and_says_so_once():
+    """An install without a C++ compiler has no kernel: morph_batch still works (the JAX
+    backend) and says once, clearly, why; MTM_JAX_NATIVE=0 turns the kernel off without a
+    warning."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import importlib.abc, sys, warnings
+        class NoKernel(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path, target=None):
+                if name == "mtm_jax._native._kernel":
+                    raise ImportError("no C++ compiler at install time")
+        if sys.argv[1] == "hidden":
+            sys.meta_path.insert(0, NoKernel())
+        import numpy as np, mtm_jax
+        from mtm_jax import _native
+        assert not _native.available()
+        demo = np.sin(np.linspace(0, 3, 40))[:, None]
+        for _ in range(3):
+            r = mtm_jax.morph(demo, [0.5], [0.0], -0.8, 0.8)
+            assert bool(r.converged[0])
+        print("ok")
+    """)
+    env = {"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"}
+    hidden = subprocess.run([sys.executable, "-c", code, "hidden"], capture_output=True,
+                            text=True, env=env)
+    assert hidden.returncode == 0 and hidden.stdout.strip() == "ok", hidden.stderr[-3000:]
+    said = [line for line in hidden.stderr.splitlines() if "native kernel" in line]
+    assert len(said) == 1 and "not built" in said[0] and "pure-JAX" in said[0], hidden.stderr
+    off = subprocess.run([sys.executable, "-c", code, "off"], capture_output=True, text=True,
+                         env=dict(env, MTM_JAX_NATIVE="0"))
+    assert off.returncode == 0 and off.stdout.strip() == "ok", off.stderr[-3000:]
+    assert "native kernel" not in off.stderr

@@ -14,8 +14,10 @@ ways in, one kernel:
   nothing.
 
 The pure-JAX solver (:mod:`mtm_jax.solvers.exact`) stays: for GPUs and TPUs, where the
-extension was not built, and as the kernel's test oracle. ``mtm_jax.Exact(backend=...)``
-chooses; :func:`available` / :func:`unavailable_reason` say whether the kernel can be used.
+extension was not built (``import``-time: the first solve says so once), where
+``MTM_JAX_NATIVE=0`` turns the kernel off, and as the kernel's test oracle.
+``mtm_jax.Exact(backend=...)`` chooses; :func:`available` / :func:`unavailable_reason` say
+whether the kernel can be used.
 """
 
 from __future__ import annotations
@@ -46,6 +48,10 @@ def _load() -> str | None:
     if "reason" in _state:
         return _state["reason"]
     reason = None
+    if os.environ.get("MTM_JAX_NATIVE", "").strip().lower() in ("0", "off", "false", "no"):
+        _state["reason"] = "turned off by MTM_JAX_NATIVE=0"
+        _state["warned"] = True  # the user's choice: nothing to say
+        return _state["reason"]
     try:
         from mtm_jax._native import _kernel
     except ImportError as exc:

@@ -164,12 +164,15 @@ def _package_dir() -> Path:
 @functools.lru_cache(maxsize=None)
 def core_digest() -> str:
     """sha256 of the source of the ``mtm_jax`` core: every ``.py`` file of the package
-    except the tools layer (``mtm_jax/tools``), by relative path and content. A change to a
-    solver, the data loaders, the metrics or the baselines changes it; a change to the
-    configuration, store, report or CLI code does not."""
+    except the tools layer (``mtm_jax/tools``), and the native kernel's C++ sources, by
+    relative path and content. A change to a solver, the data loaders, the metrics or the
+    baselines changes it; a change to the configuration, store, report or CLI code does
+    not."""
     root = _package_dir()
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    files = [*root.rglob("*.py"), *(root / "_native").glob("*.cc"),
+             *(root / "_native").glob("*.h")]
+    for path in sorted(files):
         rel = path.relative_to(root).as_posix()
         if rel.startswith("tools/"):
             continue

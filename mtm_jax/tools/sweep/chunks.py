@@ -39,10 +39,17 @@ def _sources() -> list[Path]:
     return [Path(m.__file__) for m in (bounds, dataset, queries)] + [Path(__file__)]
 
 
+def solver_backend(run: RunSpec) -> str:
+    """The backend the run's solver uses here: ``"native"`` (the exact solver's CPU kernel)
+    or ``"jax"``, in the numbers hash (the backends agree to rounding, not bit for bit) and
+    the summary."""
+    return "native" if run.solver.build().native() else "jax"
+
+
 def run_numbers(run: RunSpec) -> str:
     """The numbers hash of a run's parts (see the module docstring)."""
-    return numbers_hash({"run": run.settings(), "files": run.dataset.digests()},
-                        sources=_sources())
+    return numbers_hash({"run": run.settings(), "files": run.dataset.digests(),
+                         "backend": solver_backend(run)}, sources=_sources())
 
 
 def metrics_rel(run: str, k: int) -> str:

@@ -54,7 +54,8 @@ from mtm_jax.tools.store import (
     sha256_file,
 )
 from mtm_jax.tools.sweep.bounds import check_feasible
-from mtm_jax.tools.sweep.chunks import RunChunks, run_numbers, solve_chunks, wait_for_chunks
+from mtm_jax.tools.sweep.chunks import (RunChunks, run_numbers, solve_chunks, solver_backend,
+                                        wait_for_chunks)
 from mtm_jax.tools.sweep.distribute import ChunkSolver, PeerError, Processes, plan
 from mtm_jax.tools.sweep.outputs import (
     aggregate,
@@ -290,6 +291,7 @@ def _write_outputs(store, cfg, all_chunks, all_outputs, solve_s, reused, digest,
             runs_summary.append({
                 "name": run.name, "label": run.label, "params": {k: thaw(v) for k, v in run.params},
                 "hash": run.hash(), "shapes": list(qs.shapes), "T": int(qs.demos.shape[2]),
+                "solver_backend": solver_backend(run),
                 "chunks": chunks.plan.n_chunks, "chunk_size": chunks.plan.size,
                 "padded_chunk": chunks.plan.padded, "chunks_reused": reused[run.name],
                 "solve_wall_s": solve_s[run.name], **agg,
