@@ -297,7 +297,8 @@ def test_interrupt_while_writing_outputs_says_the_chunks_are_done(tmp_path, monk
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(outputs, "save_shape_figure", interrupted)
+    # (per-shape figures are drawn during the solve; the overview once every chunk is in)
+    monkeypatch.setattr(outputs, "save_overview", interrupted)
     monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
     assert cli.main(["sweep", str(cfg), "--out", str(out)]) == 130
     err = capsys.readouterr().err
