@@ -16,7 +16,7 @@ obstacles:
   radius: [2.0, 5.0]    # mm, uniform (LASA shapes span ~40 mm)
   place: [0.2, 0.8]     # centres near samples in this part of the path (fractions of T)
   offset: 0.4           # centre within offset * radius of that sample
-avoid:                  # mtm_jax.avoid defaults: nothing here needs tuning
+avoid:                  # mtm_jax.avoid's defaults: nothing here needs tuning
   window: null          # null: w = the crossing's length; or w in samples (paper's line 26)
   margin: 0.0           # mm of clearance added to every radius
   max_iterations: 10
