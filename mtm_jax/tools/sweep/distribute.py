@@ -199,6 +199,14 @@ class Processes:
         if rec.get("state") == "done":
             return None
         if rec.get("host") == self.host and not _alive(int(rec.get("pid", -1))):
+            if float(rec.get("beat", 0)) < self.started:
+                # Its last beat came before this process started: an earlier run's
+                # process; this run's has not started yet.
+                if now - self.started > self.peer_timeout:
+                    return (f"process {rank} never started (only the status of an earlier "
+                            f"run's process in {self.root / PROCESSES} after "
+                            f"{self.peer_timeout:.0f} s)")
+                return None
             return f"process {rank} stopped (its pid {rec.get('pid')} on {self.host} is gone)"
         if now - float(rec.get("beat", 0)) > self.peer_timeout:
             return (f"process {rank} stopped (no heartbeat from {rec.get('host')} for "
