@@ -199,9 +199,9 @@ class Processes:
         if rec.get("state") == "done":
             return None
         if rec.get("host") == self.host and not _alive(int(rec.get("pid", -1))):
-            if float(rec.get("beat", 0)) < self.started:
-                # Its last beat came before this process started: an earlier run's
-                # process; this run's has not started yet.
+            if float(rec.get("beat", 0)) < self.started - 2.0 * self.beat_s:
+                # It was gone two beats before this process started: an earlier run's
+                # process (this run's has not started yet), not a peer that just died.
                 if now - self.started > self.peer_timeout:
                     return (f"process {rank} never started (only the status of an earlier "
                             f"run's process in {self.root / PROCESSES} after "
