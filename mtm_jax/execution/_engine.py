@@ -459,8 +459,11 @@ class _Batch:
         eq = ctl["eq_active"].start + sim.hold_equality
         mocap = ctl["mocap_pos"].start + 3 * sim.hold_mocap
         control = np.zeros((len(rows), width, sim.control_size))
-        # The set-point of step m is the reference at the step's end, t_{m+1}.
-        control[:, :, ctl["ctrl"]] = qr[:, 1:] + (sim.kv / sim.kp) * qd_ref[:, 1:]
+        # Step m: the position set-point is the reference at t_m (the position the PD term
+        # compares it with), the velocity set-point the reference's velocity at t_{m+1}
+        # (implicitfast integrates the damping at the step's end). A position set-point at
+        # t_{m+1} would put the arm one step ahead of its reference (speed x timestep).
+        control[:, :, ctl["ctrl"]] = qr[:, :-1] + (sim.kv / sim.kp) * qd_ref[:, 1:]
         control[:, :, xfrc:xfrc + 3] = self.force[rows, None, :]
         control[:, :, eq] = (self.holds[rows] > 0)[:, None]
         control[:, :, mocap:mocap + 3] = self.anchor[rows, None, :]

@@ -101,9 +101,10 @@ def execute(sim: SimRobot, demo, start, goal, duration: float, mask: str = "posi
         retime: ``"smooth"`` (default, C2) or ``"paper"`` (lines 17-18 as printed: the
             reference's velocity jumps at a re-plan).
         q_start: ``(J,)`` the joints the arm starts at (they must reach ``start`` within the IK
-            tolerances; this chooses the IK branch), or None: the IK of ``start`` farthest from
-            the joint limits among the distinct solutions from 64 random starts (the branch
-            search of :meth:`kinematics.Robot.ik_trajectory` on the start, ``options.seed``).
+            tolerances; this chooses the IK branch), or None: the branch chosen for the whole
+            initial plan by the search of :meth:`kinematics.Robot.ik_trajectory` (seed
+            ``options.seed``), so that no branch that is roomy at the start but meets a joint
+            limit later is taken.
         obstacle_dims: the task dimensions the spheres live in, a subset of ``(0, 1, 2)``
             (x, y, z of the TCP); ``(0, 1)`` avoids circles in the x-y plane (e.g. on a board).
         options: :class:`ExecuteOptions`.
@@ -284,10 +285,23 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
             goal=goals[i].copy(), duration=float(durations[i]), ease=float(ease[i]),
             events=_engine.schedule(per_events[i], sim.timestep, x_points[i, 2:]),
             spheres=per_obstacles[i]))
-    if q_starts is None:  # the same seed for each: its branch does not depend on the batch
-        q0 = np.stack([q[0] for q, _ in _planning.joints(
-            robot, [tg[:1] for tg in joints_targets], None, mask, ik_options, length=1,
-            seed=opts.seed)])
+    targets = np.stack(joints_targets)
+    if q_starts is None:
+        # The branch is chosen for the whole initial plan (the search of ik_trajectory), not
+        # for its first sample alone: a start branch with the most room at sample 0 can meet
+        # a joint limit later on. The same seed for each: a branch does not depend on the
+        # batch.
+        res = robot.ik_trajectory(targets, mask=mask, seed=np.full(b, opts.seed),
+                                  **ik_options)
+        joints, ok = np.array(res.q), np.array(res.success, dtype=bool)
+        lost = np.flatnonzero(~ok[:, 0])
+        if lost.size:  # a branch followed backwards that misses the start (the arm starts
+            # at rest on the start pose): the branch of the start alone, followed forwards
+            first = robot.ik_trajectory(targets[lost, :1], mask=mask,
+                                        seed=np.full(lost.size, opts.seed), **ik_options)
+            again = robot.ik_trajectory(targets[lost], q0=first.q[:, 0], mask=mask,
+                                        **ik_options)
+            joints[lost], ok[lost] = again.q, again.success
     else:
         q0 = np.asarray(q_starts, dtype=np.float64)
         if q0.shape != (b, robot.dof):
@@ -298,10 +312,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
         if bad.size:
             raise ValueError(f"q_start(s)[{bad[0]}]: its TCP is {err[bad[0]]:.3g} m from the "
                              f"start pose (tolerance {opts.ik_position_tolerance} m)")
-    res = robot.ik_trajectory(np.stack(joints_targets), q0=q0, mask=mask, **ik_options)
+        res = robot.ik_trajectory(targets, q0=q0, mask=mask, **ik_options)
+        joints, ok = np.array(res.q), np.array(res.success, dtype=bool)
     for i, q in enumerate(queries):
-        q.joints = np.asarray(res.q[i])
-        q.ik_ok = np.asarray(res.success[i], dtype=bool)
+        q.joints, q.ik_ok = joints[i], ok[i]
 
     cfg = _engine.Settings(
         retime=retime, mask=mask, ik_options=ik_options, obstacle_dims=dims,

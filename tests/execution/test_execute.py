@@ -369,3 +369,43 @@ def test_execute_applies_the_rotation_tolerance(katana_sim, letter, ends, nomina
                      options=ExecuteOptions(goal_rotation_tolerance=rot / 2))
     assert strict.metrics["goal_rotation_error"] == rot
     assert strict.status == Status.GOAL_NOT_REACHED
+
+
+def test_the_arm_is_not_a_step_ahead_of_its_reference(letter, ends):
+    """A stiff arm (30 Hz) follows its reference within the acceleration lag, which shrinks
+    as 1 / bandwidth^2: row n's TCP must be nearer the reference at t_n than at t_{n+1}
+    (a set-point taken one step late puts the arm a step ahead, by the TCP speed times h)."""
+    from mtm_jax.execution import build_model
+
+    sim = build_model("katana", bandwidth=30.0)
+    log = execute(sim, letter[::4], *ends, 2.0)
+    p, ref = log.tcp[:, :3, 3], log.tcp_ref[:, :3, 3]
+    now = np.sqrt(np.mean(np.sum((p[:-1] - ref[:-1]) ** 2, axis=1)))
+    ahead = np.sqrt(np.mean(np.sum((p[:-1] - ref[1:]) ** 2, axis=1)))
+    assert now < 0.5 * ahead
+
+
+def test_ur5e_start_branch_is_chosen_for_the_whole_plan(ur5e_sim):
+    """Issue #19 item 3: a pose demo that is the FK of a smooth UR5e joint path inside the
+    limits, start and goal the FK of joints near its ends. The start's IK branch with the most
+    room at sample 0 meets a limit later on; the branch must be chosen for the whole plan (as
+    ``ik_trajectory`` does), so every sample's IK succeeds and the joint plan's FK is the
+    plan."""
+    from kinematics import poses_to_task, task_to_poses
+
+    robot = ur5e_sim.robot
+    s = np.linspace(0, 1, 50)[:, None]
+    qa = np.array([0.2, -1.3, 1.5, -1.8, -1.4, 0.3])
+    qb = np.array([1.1, -0.9, 1.0, -1.2, -1.1, 1.2])
+    q = qa + s * (qb - qa) + 0.15 * np.sin(2 * np.pi * s) * np.array([1, -0.5, 0.7, 0.3, 0.4,
+                                                                        0.5])
+    rng = np.random.default_rng(3)
+    start = robot.fk(q[0] + rng.uniform(-0.05, 0.05, 6))
+    goal = robot.fk(q[-1] + rng.uniform(-0.05, 0.05, 6))
+    log = execute(ur5e_sim, robot.fk(q), start, goal, 2.0, mask="pose")
+    assert np.all(log.ik_success) and log.status == Status.SUCCESS
+    planned = task_to_poses(log.plan, poses_to_task(robot.fk(q))[1])
+    np.testing.assert_allclose(robot.fk(log.joints_plan)[:, :3, 3], planned[:, :3, 3],
+                               atol=2e-6)
+    assert log.metrics["goal_error"] < 1e-4
+
