@@ -18,6 +18,7 @@ Usage (numpy in, numpy out)::
 """
 
 from ._chain import BodyInertia
+from ._checks import check_poses
 from ._ik import MASKS, IKConfig, IKResult, TrajectoryIKResult
 from .robot import ROBOTS_DIR, Robot, available_robots, load_robot
 from .task_space import mean_rotation, poses_to_task, task_to_poses
@@ -28,6 +29,7 @@ __all__ = [
     "IKConfig",
     "IKResult",
     "TrajectoryIKResult",
+    "check_poses",
     "ROBOTS_DIR",
     "Robot",
     "available_robots",

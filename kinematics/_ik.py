@@ -20,6 +20,17 @@ iterate is within limits. A solve stops when both errors are below 1/100 of thei
 (about one more step than the tolerances need, by quadratic convergence), when ``lambda``
 exceeds 1e8 (no step lowers the cost: a local minimum or a bound), or after ``max_iterations``.
 Random restarts for single poses are driven from :mod:`kinematics.robot`.
+
+With ``priority="position"`` (:func:`_prioritized`) the position is the primary task and the
+orientation a secondary one in its null space (task-priority IK: Nakamura, Hanafusa and
+Yoshikawa, "Task-priority based redundancy control of robot manipulators", IJRR 6(2), 1987;
+Chiaverini, "Singularity-robust task-priority redundancy resolution", IEEE T-RA 13(5), 1997):
+the position is solved first; then each step is the damped step of the orientation error
+projected into the position's null space, followed by Gauss-Newton steps back onto the
+position (the projected step moves it at second order), accepted if the orientation error is
+lower (see :func:`_prioritized`). So the position is met wherever it is reachable, and the
+orientation is the nearest one (a local optimum) that the position allows (status
+``ORIENTATION_NOT_MET`` where that is outside the rotation tolerance).
 """
 
 from __future__ import annotations
@@ -37,6 +48,7 @@ from ._fk import fk, pose_and_jacobian
 from . import _so3
 
 MASKS = ("pose", "position+axis", "position")
+PRIORITIES = (None, "position")
 
 _LAMBDA_COLD = 0.3  # first-step damping from a random start (rad^-2 scale of J^T J ~ m^2)
 _LAMBDA_WARM = 1e-6  # ... from the previous sample's solution
@@ -45,14 +57,20 @@ _LAMBDA_MAX = 1e8  # beyond this no step can lower the cost: stalled
 _LAMBDA_DOWN = 0.2
 _LAMBDA_UP = 10.0
 _STOP_MARGIN = 1e-2  # iterate until the errors are this fraction of the tolerances
+_STALL = 1e-10  # rad: position first, an accepted step that removes less orientation error
+# than this ends the solve (the orientation is the nearest the position allows)
+_CORRECTIONS = 3  # position first: Gauss-Newton steps back onto the position per trial
 
 
 class IKConfig(NamedTuple):
-    """Solver options. Only ``mask`` selects a compiled program; the others are passed to it as
-    arrays (:class:`IKParams`), so changing them does not recompile.
+    """Solver options. Only ``mask`` and ``priority`` select a compiled program; the others are
+    passed to it as arrays (:class:`IKParams`), so changing them does not recompile.
 
     Attributes:
         mask: one of ``MASKS``.
+        priority: ``None`` (position and orientation in one weighted least-squares problem)
+            or ``"position"`` (position first, orientation in its null space; see the module
+            docstring). Selects a compiled program, as ``mask`` does.
         tool_axis: the tool axis ``u`` in the end-link frame, for ``"position+axis"``.
         position_tolerance: success threshold on ``|p_T - p(q)|`` in m.
         rotation_tolerance: success threshold on the orientation error in rad (the angle of
@@ -69,6 +87,7 @@ class IKConfig(NamedTuple):
     rotation_tolerance: float = 1e-3
     max_iterations: int = 20
     rotation_weight: float = 0.3
+    priority: str | None = None
 
 
 class IKParams(NamedTuple):
@@ -112,8 +131,9 @@ class IKResult(NamedTuple):
     Attributes:
         q: ``(..., n)`` joint positions (rad or m), always within the joint limits.
         status: ``(...)`` int32 :class:`mtm_jax.Status` codes: ``SUCCESS`` (within the limits
-            and within both tolerances) or ``IK_NOT_CONVERGED`` (``q`` is then the best attempt,
-            still within the limits).
+            and within both tolerances), ``IK_NOT_CONVERGED`` (``q`` is then the best attempt,
+            still within the limits) or, with ``priority="position"``, ``ORIENTATION_NOT_MET``
+            (the position within its tolerance, the orientation not).
         position_error: ``(...)`` ``|p_T - p(q)|`` in m.
         rotation_error: ``(...)`` orientation error in rad (see :class:`IKConfig`); NaN for
             ``mask="position"``, where the orientation is not constrained.
@@ -130,6 +150,13 @@ class IKResult(NamedTuple):
     def success(self):
         """``(...)`` bool: ``status == Status.SUCCESS``."""
         return self.status == Status.SUCCESS
+
+    @property
+    def solved(self):
+        """``(...)`` bool: what the solve had to meet first was met: both tolerances, or with
+        ``priority="position"`` the position (``status`` ``SUCCESS`` or
+        ``ORIENTATION_NOT_MET``)."""
+        return self.status != Status.IK_NOT_CONVERGED
 
 
 class TrajectoryIKResult(NamedTuple):
@@ -164,6 +191,11 @@ class TrajectoryIKResult(NamedTuple):
     def success(self):
         """``(B, T)`` bool: ``status == Status.SUCCESS``."""
         return self.status == Status.SUCCESS
+
+    @property
+    def solved(self):
+        """``(B, T)`` bool: as :attr:`IKResult.solved`."""
+        return self.status != Status.IK_NOT_CONVERGED
 
 
 def status_of(success):
@@ -294,6 +326,142 @@ def _levenberg_marquardt(chain: Chain, mask: str, prm: IKParams, target, q0):
     return IKResult(s.q, status_of(success), s.pos_err, s.rot_err, s.evaluations - 1)
 
 
+class _PriorityState(NamedTuple):
+    q: jax.Array  # the accepted point and its evaluation
+    e_p: jax.Array  # (3,) position error
+    e_r: jax.Array  # (3,) orientation error
+    J_p: jax.Array  # (3, n): e_p(q + dq) ~ e_p - J_p dq
+    J_r: jax.Array  # (3, n)
+    pos_err: jax.Array
+    rot_err: jax.Array
+    lam: jax.Array  # damping of the orientation step (and of the position phase)
+    gain: jax.Array  # orientation error removed by the last accepted step (rad)
+    phase: jax.Array  # int32: 0 position, 1 orientation trial, 2 its position corrections
+    corrections: jax.Array  # int32: corrections of the current trial
+    steps: jax.Array  # int32: position steps and orientation trials (max_iterations bounds it)
+    evaluations: jax.Array
+    q_try: jax.Array
+
+
+def _pinv_step(J, e, lam, free):
+    """``J^T (J J^T + lam I)^-1 e`` for ``J`` (3, n) with the joints not ``free`` fixed: the
+    damped least-squares step."""
+    Jf = J * free.astype(J.dtype)[None, :]
+    return Jf.T @ _spd_solve(Jf @ Jf.T + lam * jnp.eye(3, dtype=J.dtype), e)
+
+
+def _null_step(J_p, J_r, e_r, lam, free):
+    """The damped orientation step in the null space of the position task (joints not
+    ``free`` fixed): ``N z`` with ``N = I - Jp^+ Jp`` and ``z`` the damped least-squares step
+    of ``J_r N z = e_r``."""
+    f = free.astype(J_p.dtype)
+    Jp = J_p * f[None, :]
+    eye3 = jnp.eye(3, dtype=J_p.dtype)
+    # Regularized only by _LAMBDA_MIN, so that N is a projector whatever the step's damping
+    # (near a singular position Jacobian the lost directions count as null space).
+    gram = Jp @ Jp.T + _LAMBDA_MIN * eye3
+    M_inv = jnp.stack([_spd_solve(gram, eye3[k]) for k in range(3)], axis=1)
+    N = (jnp.eye(J_p.shape[1], dtype=J_p.dtype) - Jp.T @ M_inv @ Jp) * f[None, :] * f[:, None]
+    B = J_r @ N
+    z = B.T @ _spd_solve(B @ B.T + lam * eye3, e_r)
+    return N @ z
+
+
+def _free(q, dq, lower, upper):
+    """Joints free to move: not at a bound that ``dq`` pushes out of the box."""
+    return ~(((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0)))
+
+
+def _prioritized(chain: Chain, mask: str, prm: IKParams, target, q0):
+    """One target ``(4, 4)`` from ``q0`` ``(n,)`` with the position first (module docstring)
+    -> :class:`IKResult`. ``mask`` is ``"pose"`` or ``"position+axis"``.
+
+    Phase 0: Levenberg-Marquardt on the position alone until it is within 1/100 of its
+    tolerance. Then, per orientation step: the damped orientation step in the position's null
+    space (phase 1), followed by up to :data:`_CORRECTIONS` Gauss-Newton steps back onto the
+    position (phase 2: the null-space step moves it at second order); the step is accepted if
+    the position is back within 1/100 of its tolerance and the orientation error is lower
+    (the damping shrinks), else it is tried again more damped. The solve ends when the
+    orientation is within 1/100 of its tolerance, when an accepted step removes less than
+    :data:`_STALL` rad (the orientation is the nearest the position allows), when no step is
+    accepted (damping beyond 1e8), or after ``max_iterations`` steps (position steps and
+    orientation trials; a trial's corrections are not counted, the reported ``iterations``
+    are all evaluations).
+    """
+    dtype = q0.dtype
+    lower, upper = prm.lower, prm.upper
+    n = q0.shape[0]
+    inf = jnp.asarray(jnp.inf, dtype)
+    unit = prm._replace(rotation_weight=jnp.asarray(1.0, dtype))
+    placed_at = prm.position_tolerance * _STOP_MARGIN
+    zero = jnp.asarray(0, jnp.int32)
+    state = _PriorityState(q=q0, e_p=jnp.zeros(3, dtype), e_r=jnp.zeros(3, dtype),
+                           J_p=jnp.zeros((3, n), dtype), J_r=jnp.zeros((3, n), dtype),
+                           pos_err=inf, rot_err=inf, lam=prm.initial_damping.astype(dtype),
+                           gain=inf, phase=zero, corrections=zero, steps=zero, evaluations=zero,
+                           q_try=q0)
+
+    def cond(s):
+        done = (s.phase == 1) & ((s.rot_err <= prm.rotation_tolerance * _STOP_MARGIN)
+                                 | (s.gain < _STALL))
+        more = (s.steps <= prm.min_iterations) | ~done
+        return more & (s.steps <= prm.max_iterations) & (s.lam < _LAMBDA_MAX)
+
+    def body(s):
+        r, J, pe, re = _evaluate(chain, mask, unit, s.q_try, target)
+        e_p, e_r, J_p, J_r = r[:3], r[3:], J[:3], J[3:]
+        first = s.evaluations == 0
+        # Phase 0 (and the first evaluation): accept a lower position error.
+        take0 = first | ((s.phase == 0) & (pe < s.pos_err))
+        # Phase 2: the corrected trial is back on the position.
+        back = pe <= placed_at
+        take2 = (s.phase == 2) & back & (re < s.rot_err)
+        drop2 = (s.phase == 2) & ((back & ~(re < s.rot_err))
+                                  | (~back & (s.corrections >= _CORRECTIONS)))
+        accept = take0 | take2
+
+        def pick(x, y):
+            return jnp.where(accept, x, y)
+
+        gain = jnp.where(take2, s.rot_err - re, s.gain)
+        q, ep, er = pick(s.q_try, s.q), pick(e_p, s.e_p), pick(e_r, s.e_r)
+        Jp, Jr = pick(J_p, s.J_p), pick(J_r, s.J_r)
+        pos, rot = pick(pe, s.pos_err), pick(re, s.rot_err)
+        lam = jnp.where(first, s.lam, jnp.where(
+            accept, jnp.maximum(s.lam * _LAMBDA_DOWN, _LAMBDA_MIN),
+            jnp.where((s.phase == 0) | drop2, s.lam * _LAMBDA_UP, s.lam)))
+        one, two = jnp.int32(1), jnp.int32(2)
+        phase = jnp.where(pos <= placed_at, one, zero)  # after an accept or a rejection: from q
+        correcting = (s.phase == 1) | ((s.phase == 2) & ~take2 & ~drop2)
+        phase = jnp.where(correcting, two, phase)
+        corrections = jnp.where(correcting, jnp.where(s.phase == 1, one, s.corrections + 1),
+                                zero)
+
+        # The next trial: a position step (phase 0), an orientation step from q (phase 1), or
+        # a Gauss-Newton step of the trial just evaluated back onto the position (phase 2).
+        ones = jnp.ones(n, dtype=bool)
+        d0 = _pinv_step(Jp, ep, lam, ones)
+        d0 = _pinv_step(Jp, ep, lam, _free(q, d0, lower, upper))
+        d1 = _null_step(Jp, Jr, er, lam, ones)
+        d1 = _null_step(Jp, Jr, er, lam, _free(q, d1, lower, upper))
+        d2 = _pinv_step(J_p, e_p, _LAMBDA_MIN, ones)
+        d2 = _pinv_step(J_p, e_p, _LAMBDA_MIN, _free(s.q_try, d2, lower, upper))
+        q_try = jnp.where(correcting, jnp.clip(s.q_try + d2, lower, upper),
+                          jnp.clip(q + jnp.where(phase == 1, d1, d0), lower, upper))
+        steps = s.steps + jnp.where(correcting, zero, one)
+        return _PriorityState(q, ep, er, Jp, Jr, pos, rot, lam, gain, phase, corrections,
+                              steps, s.evaluations + 1, q_try)
+
+    s = jax.lax.while_loop(cond, body, state)
+    ok = jnp.all((s.q >= lower) & (s.q <= upper)) & jnp.all(jnp.isfinite(s.q))
+    placed = ok & (s.pos_err <= prm.position_tolerance)
+    oriented = s.rot_err <= prm.rotation_tolerance
+    status = jnp.where(placed & oriented, jnp.int32(Status.SUCCESS),
+                       jnp.where(placed, jnp.int32(Status.ORIENTATION_NOT_MET),
+                                 jnp.int32(Status.IK_NOT_CONVERGED)))
+    return IKResult(s.q, status, s.pos_err, s.rot_err, s.evaluations - 1)
+
+
 def _implicit_q(chain: Chain, mask: str):
     """``attach(target, q_star, prm) -> q_star`` whose VJP is the implicit-function-theorem
     derivative of the IK solution with respect to the target.
@@ -337,27 +505,30 @@ def _zero_cotangent(x):
     return np.zeros(x.shape, dtype=jax.dtypes.float0)
 
 
-def solve_single(chain: Chain, mask: str):
+def solve_single(chain: Chain, mask: str, priority: str | None = None):
     """``(target (4, 4), q0 (n,), prm) -> IKResult`` for one target; ``q`` is differentiable in
-    ``target`` (by the implicit function theorem), nothing else carries a gradient. It computes
-    in the dtype of ``target`` and ``q0`` (their common float type)."""
-    attach = _implicit_q(chain, mask)
+    ``target`` (by the implicit function theorem; with ``priority="position"`` that of the
+    position alone, the orientation being what the position leaves), nothing else carries a
+    gradient. It computes in the dtype of ``target`` and ``q0`` (their common float type)."""
+    first = priority == "position" and mask != "position"
+    attach = _implicit_q(chain, "position" if first else mask)
+    solver = _prioritized if first else _levenberg_marquardt
 
     def solve(target, q0, prm):
         dtype = jnp.result_type(target, q0)
         target, q0, prm = jnp.asarray(target, dtype), jnp.asarray(q0, dtype), _cast(prm, dtype)
-        sol = jax.lax.stop_gradient(_levenberg_marquardt(chain, mask, prm, target, q0))
+        sol = jax.lax.stop_gradient(solver(chain, mask, prm, target, q0))
         return sol._replace(q=attach(target, sol.q, prm))
 
     return solve
 
 
-def batch_solver(chain: Chain, mask: str):
+def batch_solver(chain: Chain, mask: str, priority: str | None = None):
     """Jitted ``(targets (N, 4, 4), q0 (N, n), prm) -> IKResult`` with ``(N, ...)`` fields."""
-    return jax.jit(jax.vmap(solve_single(chain, mask), in_axes=(0, 0, None)))
+    return jax.jit(jax.vmap(solve_single(chain, mask, priority), in_axes=(0, 0, None)))
 
 
-def trajectory_solver(chain: Chain, mask: str):
+def trajectory_solver(chain: Chain, mask: str, priority: str | None = None):
     """Jitted ``(targets (B, T, 4, 4), q0 (B, n), prm) -> IKResult`` with ``(B, T, ...)`` fields.
 
     Sample 0 starts from ``q0``, sample t from the secant prediction
@@ -371,7 +542,7 @@ def trajectory_solver(chain: Chain, mask: str):
     ``q`` follows the target closely instead of resting until the error exceeds the tolerance
     (which would make a staircase of the joint path).
     """
-    solve = solve_single(chain, mask)
+    solve = solve_single(chain, mask, priority)
 
     def one(targets, q0, prm):
         def step(carry, target):
@@ -379,7 +550,7 @@ def trajectory_solver(chain: Chain, mask: str):
             start = jnp.clip(q_prev + velocity, prm.lower.astype(q_prev.dtype),
                              prm.upper.astype(q_prev.dtype))
             sol = solve(target, start, prm)
-            velocity = jnp.where(sol.success, sol.q - q_prev, 0.0)
+            velocity = jnp.where(sol.status != Status.IK_NOT_CONVERGED, sol.q - q_prev, 0.0)
             return (sol.q, velocity), sol
 
         dtype = jnp.result_type(targets, q0)

@@ -22,8 +22,8 @@ from ._branches import TURN, best_branch, distinct_solutions, multi_turn_joints,
 from ._chain import BodyInertia, Chain, build_chain
 from ._checks import check_poses
 from ._fk import fk as _fk_single
-from ._ik import (_LAMBDA_WARM, MASKS, IKConfig, IKResult, TrajectoryIKResult, batch_solver,
-                  params_of, solve_single, trajectory_solver)
+from ._ik import (_LAMBDA_WARM, MASKS, PRIORITIES, IKConfig, IKResult, TrajectoryIKResult,
+                  batch_solver, params_of, solve_single, trajectory_solver)
 from ._urdf import UrdfModel, read_urdf
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
@@ -151,11 +151,15 @@ class Robot:
             **options: fields of :class:`~kinematics.IKConfig`: ``tool_axis``,
                 ``position_tolerance`` (m, default 1e-4), ``rotation_tolerance`` (rad, default
                 1e-3), ``max_iterations`` (per start, default 20), ``rotation_weight`` (m/rad,
-                default 0.3).
+                default 0.3), ``priority`` (``None``, or ``"position"``: the position first,
+                the orientation the nearest it allows; see :mod:`kinematics._ik`).
         Returns:
             :class:`~kinematics.IKResult` of numpy arrays with leading shape ``targets.shape[:-2]``.
             ``status`` is ``Status.IK_NOT_CONVERGED`` (``success`` False) where no start reached
             the tolerances; ``q`` is then the best start's result (still within the limits).
+            With ``priority="position"``, a start that meets the position beats one that does
+            not, then the smaller orientation error wins; ``ORIENTATION_NOT_MET`` says that no
+            start met the orientation too (``solved``: the position was met).
         """
         targets = check_poses(targets, "targets")
         if not (isinstance(restarts, (int, np.integer)) and restarts >= 0):
@@ -274,14 +278,14 @@ class Robot:
             q0, branch, branches, backward = self._choose_branches(
                 targets, cfg, restarts, seed, _SCREEN_SAMPLES)
             res = self._follow(cfg, targets, q0, backward)
-            redo = np.flatnonzero(~res.success.all(axis=1))
+            redo = np.flatnonzero(~res.solved.all(axis=1))
             if redo.size and T > _SCREEN_SAMPLES:
                 # The branches were compared on a coarser path: compare them again on the
                 # whole one where the choice left failures.
                 again = self._choose_branches(targets[redo], cfg, restarts,
                                               seed if np.ndim(seed) == 0 else seed[redo], T)
                 out = self._follow(cfg, targets[redo], again[0], again[3])
-                better = out.success.sum(axis=1) > res.success[redo].sum(axis=1)
+                better = out.solved.sum(axis=1) > res.solved[redo].sum(axis=1)
                 take = redo[better]
                 res = IKResult(*(_scatter(f, take, g[better]) for f, g in zip(res, out)))
                 for field, value in zip((q0, branch, branches, backward), again):
@@ -345,7 +349,7 @@ class Robot:
         first = self._run(self._solver(cfg), targets[owner, 0],
                           rng.configurations(self, B, _FIRST_STARTS))
         q = first.q.reshape(B, _FIRST_STARTS, n).copy()
-        ok = first.success.reshape(B, _FIRST_STARTS).copy()
+        ok = first.solved.reshape(B, _FIRST_STARTS).copy()
         unsolved = np.flatnonzero(~ok.any(axis=1))
         if unsolved.size:
             # No random start solved sample 0: restarts, and the best attempt either way.
@@ -369,7 +373,7 @@ class Robot:
         paths = np.zeros((B, _BRANCHES, T, n))
         ok = np.zeros((B, _BRANCHES, T), dtype=bool)
         paths[rows_b, rows_k] = roll.q
-        ok[rows_b, rows_k] = roll.success
+        ok[rows_b, rows_k] = roll.solved
         turns = turns_into_limits(paths, ok, self.lower, self.upper, self._multi_turn)
         paths += TURN * turns[:, :, None, :]
         branch, solved = best_branch(paths, ok, self.lower, self.upper)
@@ -388,7 +392,7 @@ class Robot:
         x64 off it runs in float32, where tolerances below ~1e-5 cannot be met.
         """
         cfg = self._config(mask, options)
-        one = solve_single(self.chain, cfg.mask)
+        one = solve_single(self.chain, cfg.mask, cfg.priority)
         prm = params_of(cfg, self.chain)
 
         def solve(targets, q_init):
@@ -417,6 +421,8 @@ class Robot:
             raise ValueError(f"unknown IK options {sorted(unknown)}; allowed: "
                              f"{[f for f in IKConfig._fields if f != 'mask']}")
         cfg = IKConfig(mask=mask, **options)
+        if cfg.priority not in PRIORITIES:
+            raise ValueError(f"priority must be one of {PRIORITIES}, got {cfg.priority!r}")
         axis = np.asarray(cfg.tool_axis, dtype=np.float64)
         if axis.shape != (3,) or not abs(np.linalg.norm(axis) - 1.0) < 1e-9:
             raise ValueError(f"tool_axis must be a unit 3-vector, got {cfg.tool_axis!r}")
@@ -436,9 +442,10 @@ class Robot:
     def _solver(self, cfg: IKConfig):
         """``(targets (N, 4, 4), q0 (N, n)) -> IKResult`` for ``cfg`` (one compiled program per
         mask; run it through :meth:`_run`, which keeps the batch size fixed)."""
-        if cfg.mask not in self._solvers:
-            self._solvers[cfg.mask] = batch_solver(self.chain, cfg.mask)
-        jitted = self._solvers[cfg.mask]
+        key = (cfg.mask, cfg.priority)
+        if key not in self._solvers:
+            self._solvers[key] = batch_solver(self.chain, cfg.mask, cfg.priority)
+        jitted = self._solvers[key]
         prm = params_of(cfg, self.chain)
         return lambda targets, q0: jitted(targets, q0, prm)
 
@@ -453,9 +460,9 @@ class Robot:
         """Trajectories ``(R, T, 4, 4)`` from ``(R, n)`` -> :class:`IKResult` ``(R, T, ...)``, in
         chunks of ``_ROLLOUT_CHUNK`` rows, or of ``_ROLLOUT_SMALL`` for small calls (two
         compiled programs per mask and sample count). Call inside x64."""
-        key = ("trajectory", cfg.mask)
+        key = ("trajectory", cfg.mask, cfg.priority)
         if key not in self._solvers:
-            self._solvers[key] = trajectory_solver(self.chain, cfg.mask)
+            self._solvers[key] = trajectory_solver(self.chain, cfg.mask, cfg.priority)
         jitted = self._solvers[key]
         R = targets.shape[0]
         size = _ROLLOUT_SMALL if R <= _ROLLOUT_SMALL else _ROLLOUT_CHUNK
@@ -555,8 +562,13 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 def _badness(res: IKResult, cfg: IKConfig) -> np.ndarray:
+    """Which of two failed attempts is better (lower): the weighted errors or, position first,
+    any attempt that met the position before any that did not, then the orientation error."""
     rot = np.nan_to_num(np.asarray(res.rotation_error), nan=0.0)
-    return np.asarray(res.position_error) + cfg.rotation_weight * rot
+    pos = np.asarray(res.position_error)
+    if cfg.priority == "position":
+        return np.where(np.asarray(res.solved), rot, 10.0 + pos)
+    return pos + cfg.rotation_weight * rot
 
 
 def _scatter(field: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarray:

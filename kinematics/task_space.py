@@ -65,19 +65,30 @@ def mean_rotation(rotations) -> np.ndarray:
     return U @ D @ Vt
 
 
+def _nearest(r, a):
+    """Of the rotation vectors of the rotations ``r`` ``(..., 3)`` (angles in [0, pi]), the
+    ones nearest ``a`` ``(..., 3)``.
+
+    Those of the rotation by ``theta = |r|`` about ``u`` are ``(theta + 2 pi k) u`` for whole
+    ``k``; the distance to ``a`` is smallest at ``k = round((u . a - theta) / (2 pi))``. For
+    the identity (``theta = 0``) every direction ``u`` is one: ``u`` is ``a``'s own.
+    """
+    theta = jnp.linalg.norm(r, axis=-1)
+    norm_a = jnp.linalg.norm(a, axis=-1)
+    tiny = theta < 1e-12
+    axis = jnp.where(tiny[..., None], a / jnp.where(norm_a > 0, norm_a, 1.0)[..., None],
+                     r / jnp.where(tiny, 1.0, theta)[..., None])
+    theta = jnp.where(tiny, 0.0, theta)
+    k = jnp.round((jnp.sum(axis * a, axis=-1) - theta) / (2 * jnp.pi))
+    return jnp.where((k == 0)[..., None], r, (theta + 2 * jnp.pi * k)[..., None] * axis)
+
+
 def _unwrap(r):
-    """Unwrap rotation vectors ``(..., T, 3)`` (angles in [0, pi]) along axis -2."""
+    """Unwrap rotation vectors ``(..., T, 3)`` (angles in [0, pi]) along axis -2: each the one
+    nearest the previous sample's."""
 
     def step(prev, cur):
-        theta = jnp.linalg.norm(cur, axis=-1)
-        prev_norm = jnp.linalg.norm(prev, axis=-1)
-        tiny = theta < 1e-12
-        # At the identity the axis is arbitrary: take the previous sample's direction.
-        axis = jnp.where(tiny[..., None],
-                         prev / jnp.where(prev_norm > 0, prev_norm, 1.0)[..., None],
-                         cur / jnp.where(tiny, 1.0, theta)[..., None])
-        k = jnp.round((jnp.sum(axis * prev, axis=-1) - theta) / (2 * jnp.pi))
-        out = (theta + 2 * jnp.pi * k)[..., None] * axis
+        out = _nearest(cur, prev)
         return out, out
 
     along = jnp.moveaxis(r, -2, 0)  # (T, ..., 3)
@@ -87,11 +98,12 @@ def _unwrap(r):
 
 # One compiled program per shape and dtype (the conversions sit in the executor's re-plans).
 _relative_task = jax.jit(lambda relative: _unwrap(_so3.log(relative)))
+_relative_near = jax.jit(lambda relative, near: _nearest(_so3.log(relative), near))
 _exp = jax.jit(_so3.exp)
 
 
 @numpy_boundary
-def poses_to_task(poses, reference=None) -> tuple[np.ndarray, np.ndarray]:
+def poses_to_task(poses, reference=None, near=None) -> tuple[np.ndarray, np.ndarray]:
     """Pose trajectories -> MTM task-space trajectories.
 
     Args:
@@ -99,9 +111,14 @@ def poses_to_task(poses, reference=None) -> tuple[np.ndarray, np.ndarray]:
         reference: ``(3, 3)`` reference rotation, or ``None`` for :func:`mean_rotation` of all
             the poses (pass the demo's reference when converting a new query, so demo and query
             share one frame).
+        near: ``None``: the rotation vectors are unwrapped along T (a trajectory). Or rotation
+            vectors (rad) broadcastable to ``(..., T, 3)``: each pose's rotation vector is the
+            one nearest its entry of ``near``, independently of the others (e.g. a new start
+            and goal nearest the demo's first and last samples, so that no whole tool turn is
+            added).
     Returns:
         ``x`` ``(..., T, 6)``: position (m) then rotation vector (rad) of ``R_ref^T R_t``,
-        unwrapped along T; and the ``(3, 3)`` reference used.
+        unwrapped along T (or nearest ``near``); and the ``(3, 3)`` reference used.
     """
     poses = check_poses(poses, "poses")
     if poses.ndim < 3:
@@ -112,7 +129,18 @@ def poses_to_task(poses, reference=None) -> tuple[np.ndarray, np.ndarray]:
     relative = np.swapaxes(reference, -1, -2) @ poses[..., :3, :3]
     if poses.shape[-3] == 0:
         return np.zeros(poses.shape[:-2] + (6,)), reference
-    r = np.asarray(_relative_task(relative))
+    if near is None:
+        r = np.asarray(_relative_task(relative))
+    else:
+        shape = poses.shape[:-2] + (3,)
+        try:
+            a = np.broadcast_to(np.asarray(near, dtype=np.float64), shape)
+        except ValueError:
+            raise ValueError(f"near must broadcast to {shape} (one rotation vector per pose), "
+                             f"got shape {np.shape(near)}") from None
+        if not np.all(np.isfinite(a)):
+            raise ValueError("near has non-finite entries")
+        r = np.asarray(_relative_near(relative, np.ascontiguousarray(a)))
     return np.concatenate([poses[..., :3, 3], r], axis=-1), reference
 
 

@@ -82,3 +82,24 @@ def test_algorithm_4_chain_morphs_a_katana_demo_and_tracks_it(katana):
     assert np.all(traj.position_error < 5e-4) and np.all(traj.rotation_error < 5e-3)
     assert traj.success[0] and traj.success[-1]
     assert np.abs(np.diff(traj.q, axis=0)).max() < 0.02  # no jumps
+
+
+def test_near_chooses_each_rotation_vector_nearest_its_reference():
+    """With ``near``, a pose's rotation vector is the one of its rotation nearest the given
+    vector (the rotation by theta about u has the vectors (theta + 2 pi k) u): checked against
+    all k in -2..2."""
+    from kinematics import poses_to_task
+    from kinematics._so3 import exp
+
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=(6, 3))
+    r *= (rng.uniform(0.2, 3.0, size=6) / np.linalg.norm(r, axis=1))[:, None]
+    poses = np.tile(np.eye(4), (6, 1, 1))
+    poses[:, :3, :3] = np.asarray(exp(r))
+    near = r / np.linalg.norm(r, axis=1, keepdims=True) * rng.uniform(-9, 9, size=(6, 1))
+    x, _ = poses_to_task(poses, reference=np.eye(3), near=near)
+    for i in range(6):
+        u, theta = r[i] / np.linalg.norm(r[i]), np.linalg.norm(r[i])
+        options = [(theta + 2 * np.pi * k) * u for k in range(-2, 3)]
+        best = min(options, key=lambda v: np.linalg.norm(v - near[i]))
+        np.testing.assert_allclose(x[i, 3:], best, atol=1e-9)
