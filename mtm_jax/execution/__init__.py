@@ -15,19 +15,24 @@ Needs the ``sim`` extra (``pip install -e ".[sim]"``: MuJoCo); ``import mtm_jax`
 imports this package.
 """
 
-from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears, Push
-from mtm_jax.execution.execute import ExecuteOptions, execute, execute_batch
+from mtm_jax.execution.events import (AppliedEvent, Contact, Event, GoalMove, Hold,
+                                      ObstacleAppears, Push, Replan)
+from mtm_jax.execution.execute import execute, execute_batch
 from mtm_jax.execution.log import ExecutionLog
 from mtm_jax.execution.model import SimRobot, build_model
+from mtm_jax.execution.options import ExecuteOptions
 
 __all__ = [
     "AppliedEvent",
+    "Contact",
+    "Event",
     "ExecuteOptions",
     "ExecutionLog",
     "GoalMove",
     "Hold",
     "ObstacleAppears",
     "Push",
+    "Replan",
     "SimRobot",
     "build_model",
     "execute",

@@ -39,9 +39,14 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from mtm_jax.execution import _planning, phase as ph, reference as rf
-from mtm_jax.execution.events import AppliedEvent, GoalMove, Hold, ObstacleAppears
+from typing import NamedTuple
+
+from mtm_jax.execution import phase as ph, reference as rf
+from mtm_jax.execution._spaces import Space, Start, Work
+from mtm_jax.execution.events import (AppliedEvent, Contact, Contacts, Event, GoalMove, Replan,
+                                      Situation)
 from mtm_jax.execution.model import CONTROL_SPEC, SimRobot
+from mtm_jax.execution.options import ExecuteOptions
 
 FREE_STEPS = 250
 """The longest chunk of a free execution (bounds the memory of a round and what a cut
@@ -55,85 +60,79 @@ _FK_BLOCKS = (256, 2048, 8192)  # row counts of the reference's forward kinemati
 # compiled program each)
 
 
+class Due(NamedTuple):
+    """An instant of an event at which the loop acts: at simulation ``step``, ``order`` among
+    those of the same step, ``kind`` (``AppliedEvent.kind``), the ``event``, whether it is the
+    ``end`` of a :class:`Contact`, and which ``move`` of the execution (its index among the
+    :class:`GoalMove` events) for a goal move (else -1)."""
+
+    step: int
+    order: int
+    kind: str
+    event: Event
+    end: bool
+    move: int
+
+
 @dataclass
 class Query:
     """One execution's inputs and mutable state (host side)."""
 
-    demo: np.ndarray  # (T, 6)
-    rotation_ref: np.ndarray  # (3, 3) of poses_to_task
-    plan: np.ndarray  # (T, 6)
-    joints: np.ndarray  # (T, J)
-    ik_ok: np.ndarray  # (T,)
-    goal: np.ndarray  # (4, 4)
+    start: Start  # as the space prepared it
     duration: float
     ease: float  # samples eased at each end (phase.warp's delta)
-    events: list  # [(step, order, kind, event, data)] sorted
+    events: list  # [Due] sorted
     spheres: object = None  # mtm_jax.Spheres known so far (None: none)
+    # the plan as executed (from ``start``, changed at each re-plan)
+    plan: np.ndarray = None  # (T, D)
+    tcp: np.ndarray = None  # (T, 3) the plan's TCP positions
+    joints: np.ndarray = None  # (T, J)
+    ik_ok: np.ndarray = None  # (T,)
+    ik_rotation_error: np.ndarray = None  # (T,)
+    goal: np.ndarray = None  # (4, 4)
+    target: np.ndarray = None  # (D,) the goal in the plan's coordinates
     # filled by the loop
-    plan_initial: np.ndarray = None
     applied: list = field(default_factory=list)
     done_step: int = -1
+    unstable_step: int = -1  # the step at which the simulation diverged (-1: it did not)
     max_steps: int = 0
 
-
-@dataclass(frozen=True)
-class Settings:
-    retime: str
-    mask: str
-    ik_options: dict
-    obstacle_dims: tuple
-    settle: float
-    monitor_period: float
-    phase_stop: bool
-    stop_free: float
-    stop_scale: float
-    phase_time_constant: float
-    retreat_time: float
-    threads: int
+    def __post_init__(self):
+        st = self.start
+        self.plan, self.tcp, self.joints = st.plan.copy(), st.tcp.copy(), st.joints.copy()
+        self.ik_ok, self.ik_rotation_error = st.ik_ok.copy(), st.ik_rotation_error.copy()
+        self.goal, self.target = st.goal.copy(), st.plan[-1].copy()
 
 
-def _merge_spheres(a, b):
-    import mtm_jax
-
-    if a is None:
-        return b
-    return mtm_jax.Spheres(np.concatenate([np.asarray(a.centers), np.asarray(b.centers)]),
-                           np.concatenate([np.asarray(a.radii), np.asarray(b.radii)]))
-
-
-def schedule(events, timestep: float, goal_tasks) -> list:
-    """``[(step, order, kind, event, data)]``: each event (and each end of a hold or push) at
-    its nearest step, in time order (a start before an end at the same step). ``data`` is the
-    new goal in task space for a :class:`GoalMove` (``goal_tasks``, in the order of the
-    GoalMove events), else None."""
-    out = []
-    moves = iter(goal_tasks)
+def schedule(events, timestep: float) -> list[Due]:
+    """Each instant of ``events`` (sorted by time) at its nearest step, in time order (a start
+    before an end at the same step)."""
+    out, moves = [], 0
     for i, ev in enumerate(events):
-        if isinstance(ev, GoalMove):
-            out.append((int(round(ev.t / timestep)), 2 * i, "goal_move", ev, next(moves)))
-        elif isinstance(ev, ObstacleAppears):
-            out.append((int(round(ev.t / timestep)), 2 * i, "obstacle", ev, None))
-        else:
-            kind = "hold" if isinstance(ev, Hold) else "push"
-            out.append((int(round(ev.t0 / timestep)), 2 * i, f"{kind}_start", ev, None))
-            out.append((int(round(ev.t1 / timestep)), 2 * i + 1, f"{kind}_end", ev, None))
-    return sorted(out, key=lambda e: (e[0], e[1]))
+        for n, (t, kind) in enumerate(zip(ev.times, ev.instants())):
+            move = moves if isinstance(ev, GoalMove) else -1
+            out.append(Due(int(round(t / timestep)), 2 * i + n, kind, ev,
+                           isinstance(ev, Contact) and n == 1, move))
+        moves += isinstance(ev, GoalMove)
+    return sorted(out, key=lambda e: (e.step, e.order))
 
 
 class _Batch:
     """Stacked per-execution arrays of the loop (row ``i``: execution ``i``)."""
 
-    def __init__(self, sim: SimRobot, queries: list[Query], cfg: Settings):
-        self.sim, self.queries, self.cfg = sim, queries, cfg
+    def __init__(self, sim: SimRobot, queries: list[Query], options: ExecuteOptions,
+                 space: Space, retiming):
+        self.sim, self.queries, self.options = sim, queries, options
+        self.space, self.retiming = space, retiming
         b, j = len(queries), sim.dof
         t = queries[0].plan.shape[0]
         self.T = t
         self.h = h = sim.timestep
-        self.tick = max(1, int(round(cfg.monitor_period / h)))
-        self.settle = int(round(cfg.settle / h))
-        self.omega = 1.0 / cfg.phase_time_constant
+        self.tick = max(1, int(round(options.monitor_period / h)))
+        self.settle = int(round(options.settle / h))
+        self.omega = 1.0 / options.phase_time_constant
         self.refs = [rf.interpolate(q.joints) for q in queries]
-        n_replans = max((sum(e[2] in ("goal_move", "obstacle") for e in q.events)
+        n_replans = max((sum(isinstance(e.event, Replan) for e in q.events)
                          for q in queries), default=0)
         self.breaks, self.coef, self.segments = rf.stack(self.refs, t - 1 + n_replans)
         self.ease = np.array([q.ease for q in queries])
@@ -145,22 +144,19 @@ class _Batch:
         self.retarget = np.ones(b, dtype=bool)  # at a boundary: the target is due
         self.state = np.stack([sim.state_at_rest(q.joints[0]) for q in queries])
         self.step = np.zeros(b, dtype=np.int64)
-        self.holds = np.zeros(b, dtype=np.int64)  # active holds (counts: they may overlap)
-        self.anchor = np.zeros((b, 3))
-        self.force = np.zeros((b, 3))
+        self.contacts = Contacts(b)
         self.error = np.zeros(b)  # TCP tracking error (m) at the last boundary
         self.arm_phase = np.zeros(b)  # phase of the plan's point nearest the actual TCP
         self.sample = np.zeros(b)  # sigma: the phase in plan samples (phase.warp)
         self.last_qd_ref = np.zeros((b, j))  # reference velocity at the current time
         self.next_event = np.zeros(b, dtype=np.int64)  # index into the query's events
-        self.next_step = np.array([q.events[0][0] if q.events else _NEVER for q in queries],
+        self.next_step = np.array([q.events[0].step if q.events else _NEVER for q in queries],
                                   dtype=np.int64)
         self.pending_jump: list[list[int]] = [[] for _ in range(b)]
-        self.waiting: dict[int, tuple] = {}  # execution -> its re-plan due now
+        self.waiting: dict[int, tuple] = {}  # execution -> (Due, AppliedEvent fields) due now
         self.done = np.full(b, -1, dtype=np.int64)  # step at which the phase reached its end
         for q in queries:
-            q.plan_initial = q.plan.copy()
-            q.max_steps = int(np.ceil(_max_time(q, cfg.settle) / h))
+            q.max_steps = int(np.ceil(_max_time(q, options.settle) / h))
         self.limit = np.array([q.max_steps for q in queries], dtype=np.int64)  # last step
         self.active = np.ones(b, dtype=bool)
         self.pieces: list[list[tuple]] = [[] for _ in range(b)]  # the log, chunk by chunk
@@ -197,31 +193,22 @@ class _Batch:
         """The events due at execution ``i``'s step, in order, up to the first re-plan (which
         waits in :attr:`waiting`; the rest follow once it is solved)."""
         q, step = self.queries[i], int(self.step[i])
-        while self.next_event[i] < len(q.events) and q.events[self.next_event[i]][0] == step:
-            _, _, kind, ev, data = q.events[self.next_event[i]]
+        while self.next_event[i] < len(q.events) and q.events[self.next_event[i]].step == step:
+            due = q.events[self.next_event[i]]
             self.next_event[i] += 1
-            base = dict(kind=kind, t=step * self.h, step=step, phase=float(self.sample[i]),
+            base = dict(kind=due.kind, t=step * self.h, step=step, phase=float(self.sample[i]),
                         sample=-1, ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=True,
                         note="")
-            if kind in ("goal_move", "obstacle"):
-                self.waiting[i] = (kind, ev, data, base)
+            if isinstance(due.event, Replan):
+                self.waiting[i] = (due, base)
                 break
-            if kind == "hold_start":
-                self.holds[i] += 1
-                self.anchor[i] = self.tcp_of(self.joints_now(i))
-                base["note"] = "TCP held at " + np.array2string(self.anchor[i], precision=4)
-            elif kind == "hold_end":
-                self.holds[i] -= 1
-                base["note"] = "released"
-            elif kind == "push_start":
-                self.force[i] += np.asarray(ev.force, dtype=np.float64)
-                base["note"] = f"force {np.asarray(ev.force).tolist()} N"
-            else:  # push_end
-                self.force[i] -= np.asarray(ev.force, dtype=np.float64)
-                base["note"] = "push ends"
+            if due.end:
+                base["note"] = due.event.end(self.contacts, i)
+            else:
+                base["note"] = due.event.begin(self.contacts, i, self.tcp_of(self.joints_now(i)))
             q.applied.append(AppliedEvent(**base))
         nxt = self.next_event[i]
-        self.next_step[i] = q.events[nxt][0] if nxt < len(q.events) else _NEVER
+        self.next_step[i] = q.events[nxt].step if nxt < len(q.events) else _NEVER
         self.retarget[i] = True
 
     def replan_waiting(self) -> None:
@@ -230,7 +217,7 @@ class _Batch:
         items = sorted(self.waiting.items())[:REPLAN_BATCH]
         for i, _ in items:
             del self.waiting[i]
-        for (i, (_, _, _, base)), out in zip(items, self._replan(items)):
+        for (i, (_, base)), out in zip(items, self._replan(items)):
             base.update(out)
             q = self.queries[i]
             if base["applied"]:
@@ -238,137 +225,110 @@ class _Batch:
             q.applied.append(AppliedEvent(**base))
 
     def _replan(self, items: list) -> list[dict]:
-        from kinematics import task_to_poses
-
-        cfg, t = self.cfg, self.T
+        """The re-plans of ``items`` ``[(execution, (Due, fields))]``: what each event asks
+        for, then one :meth:`Space.replan` for all that can be solved, then the splices."""
+        t, dims = self.T, self.space.dims
         out: list = [None] * len(items)
-        work = []  # (position in items, execution, k, goal (4, 4), x_goal (6,), spheres)
-        for n, (i, (kind, ev, x_goal, base)) in enumerate(items):
+        work = []  # (position in items, execution, Request)
+        for n, (i, (due, base)) in enumerate(items):
             q, s = self.queries[i], base["phase"]
+            now = Situation(goal=q.goal, target=q.target, spheres=q.spheres,
+                            tcp=self.tcp_of(self.joints_now(i)), dims=dims,
+                            moved=None if due.move < 0 else q.start.moves[due.move])
+            req = due.event.request(now)
             k = int(np.floor(s))
-            if k > t - 4:
+            if isinstance(req, str):
+                out[n] = dict(applied=False, note=req)
+            elif k > t - 4:
                 out[n] = dict(applied=False, note=f"too late to re-plan: the phase is at sample "
                               f"{s:.2f} > T - 4 = {t - 4}")
-                continue
-            spheres = q.spheres
-            if kind == "goal_move":
-                goal = np.asarray(ev.goal, dtype=np.float64)
             else:
-                goal, x_goal = q.goal, q.plan[-1]
-                spheres = _merge_spheres(spheres, ev.spheres)
-                inside = _inside(self.tcp_of(self.joints_now(i)), ev.spheres,
-                                 cfg.obstacle_dims)
-                if inside is not None:
-                    q.spheres = spheres  # known from now on, even though not avoided here
-                    out[n] = dict(applied=False, note=f"the TCP is inside obstacle {inside} "
-                                  "when it appears: nothing to re-plan around")
-                    continue
-            work.append((n, i, k, goal, x_goal, spheres))
+                work.append((n, i, req))
+                continue
+            if not isinstance(req, str):  # an obstacle that appeared is known from now on
+                q.spheres = req.spheres
         if not work:
             return out
-        rows = [w[1] for w in work]
-        ks = np.array([w[2] for w in work])
+        tasks = [Work(self.queries[i].start.demo, self.queries[i].plan,
+                      int(np.floor(items[n][1][1]["phase"])), req.target, req.spheres,
+                      np.clip(self.joints_now(i), self.sim.robot.lower, self.sim.robot.upper),
+                      self.queries[i].start.frame) for n, i, req in work]
         try:
-            plans = _planning.replan_batch(
-                np.stack([self.queries[i].demo for i in rows]),
-                np.stack([self.queries[i].plan for i in rows]), ks,
-                np.stack([w[4] for w in work]), [w[5] for w in work], cfg.obstacle_dims)
+            tails = self.space.replan(tasks)
         except ValueError as exc:
             if len(work) == 1:
-                n, i, _, _, _, spheres = work[0]
-                if items[n][1][0] == "obstacle":
-                    self.queries[i].spheres = spheres
-                out[n] = dict(sample=work[0][2], applied=False, note=f"re-plan failed: {exc}")
+                n, i, req = work[0]
+                self.queries[i].spheres = req.spheres
+                out[n] = dict(sample=tasks[0].k, applied=False, note=f"re-plan failed: {exc}")
                 return out
             # One bad re-plan must not take the others with it: solve them one by one.
-            for w in work:
-                out[w[0]] = self._replan([items[w[0]]])[0]
+            for n, _, _ in work:
+                out[n] = self._replan([items[n]])[0]
             return out
-        # A re-plan that still crosses an obstacle is not used (as the initial plan would
-        # not be): the arm keeps its plan and the event is reported as not applied.
-        solved = []
-        for w, p in zip(work, plans):
-            n, i, k, _, _, spheres = w
-            if p.collision_free:
-                solved.append((w, p))
+        for (n, i, req), task, tail in zip(work, tasks, tails):
+            if not tail.ok:  # the arm keeps its plan (as the initial plan would not be used)
+                self.queries[i].spheres = req.spheres
+                out[n] = dict(sample=task.k, applied=False, note=f"{tail.note}: the plan is kept")
                 continue
-            if items[n][1][0] == "obstacle":
-                self.queries[i].spheres = spheres  # known from now on, though not avoided
-            out[n] = dict(sample=k, applied=False,
-                          note=f"no collision-free re-plan ({p.note}): the plan is kept")
-        if not solved:
-            return out
-        work, plans = [w for w, _ in solved], [p for _, p in solved]
-        rows = [w[1] for w in work]
-        ks = np.array([w[2] for w in work])
-        poses = [task_to_poses(p.x, self.queries[i].rotation_ref)[k + 1:]
-                 for p, i, k in zip(plans, rows, ks)]
-        seeds = np.stack([np.clip(self.joints_now(i), self.sim.robot.lower,
-                                  self.sim.robot.upper) for i in rows])
-        tails = _planning.joints(self.sim.robot, poses, seeds, cfg.mask, cfg.ik_options,
-                                 length=t)
-        for (n, i, k, goal, _, spheres), new, (tail, ok) in zip(work, plans, tails):
-            out[n] = self._splice(i, k, goal, spheres, new, tail, ok, items[n][1][0],
-                                  items[n][1][3]["phase"])
+            out[n] = self._splice(i, task.k, req, tail, items[n][1][0], items[n][1][1]["phase"])
         return out
 
-    def _splice(self, i, k, goal, spheres, new, tail, ok, kind, s) -> dict:
+    def _splice(self, i, k, req, tail, due, s) -> dict:
         """Lines 16-18 for execution ``i``: the re-planned joints from sample ``k + 2`` on,
         the reference spliced at phase sample ``s``, the time step re-scaled."""
-        q, cfg = self.queries[i], self.cfg
+        q = self.queries[i]
         joints = q.joints.copy()
-        joints[k + 2:] = tail[1:]
-        failures = int(np.sum(~ok[1:]))
-        dt = 1.0 / self.rate_nominal[i]
-        if cfg.retime == "paper":
-            ratio, note = _planning.paper_ratio(dt, q.joints, joints, k)
-        else:
-            ratio, note = _planning.smooth_ratio(q.joints, joints, k), ""
+        joints[k + 2:] = tail.joints[1:]
+        failures = int(np.sum(~tail.ik_ok[1:]))
+        ratio, note = self.retiming.ratio(1.0 / self.rate_nominal[i], q.joints, joints, k)
         if not (np.isfinite(ratio) and ratio > 0):
             note = f"time-step ratio {ratio} is not > 0: time step kept"
             ratio = 1.0
         self.refs[i] = rf.splice(self.refs[i], s, joints, k + 2)
         rf.put(self.breaks, self.coef, self.segments, i, self.refs[i])
         self.rate_nominal[i] /= ratio
-        if cfg.retime == "paper":  # line 18 as printed: the new time step applies at once
+        if self.retiming.at_once:  # line 18 as printed: the new time step applies at once
             self.rate[i] = self.rate_nominal[i] * self.stop_factor(np.array([i]))[0]
             self.accel[i] = 0.0
-        q.plan, q.joints, q.goal, q.spheres = new.x, joints, goal, spheres
+        q.plan, q.tcp, q.joints = tail.plan, tail.tcp, joints
+        q.goal, q.target, q.spheres = req.goal, req.target, req.spheres
         q.ik_ok = q.ik_ok.copy()
-        q.ik_ok[k + 2:] = ok[1:]
+        q.ik_ok[k + 2:] = tail.ik_ok[1:]
+        q.ik_rotation_error = q.ik_rotation_error.copy()
+        q.ik_rotation_error[k + 2:] = tail.ik_rotation_error[1:]
         notes = [note] if note else []
-        if kind == "obstacle":
+        if due.kind == "obstacle":
             notes.append("avoided")
         return dict(sample=k, ratio=ratio, ik_failures=failures, note="; ".join(notes))
 
     # ----------------------------------------------------------------- phase stopping
     def stop_factor(self, idx: np.ndarray) -> np.ndarray:
-        if not self.cfg.phase_stop:
+        opts = self.options
+        if not opts.phase_stop:
             return np.ones(len(idx))
-        return ph.stop_factor(self.error[idx], self.cfg.stop_free, self.cfg.stop_scale)
+        return ph.stop_factor(self.error[idx], opts.stop_free, opts.stop_scale)
 
     def rate_target(self, idx: np.ndarray) -> np.ndarray:
         """The phase rate target of the executions ``idx`` (see :mod:`.phase`)."""
         g = self.stop_factor(idx)
         target = self.rate_nominal[idx] * g
-        if self.cfg.phase_stop:
-            pull = (self.arm_phase[idx] - self.s[idx]) / self.cfg.retreat_time
+        if self.options.phase_stop:
+            pull = (self.arm_phase[idx] - self.s[idx]) / self.options.retreat_time
             target = target + (1.0 - g) * pull
         return target
 
     def free(self, idx: np.ndarray) -> np.ndarray:
         """Which of ``idx`` may run free: the target is the nominal rate (``g = 1`` at the
         last boundary) and nothing holds or pushes the TCP."""
-        if not self.cfg.phase_stop:
+        if not self.options.phase_stop:
             return np.ones(len(idx), dtype=bool)
-        return ((self.target[idx] == self.rate_nominal[idx]) & (self.holds[idx] == 0)
-                & ~np.any(self.force[idx] != 0.0, axis=1))
+        return (self.target[idx] == self.rate_nominal[idx]) & self.contacts.free()[idx]
 
     # ----------------------------------------------------------------- the loop
     def run(self) -> None:
-        cfg = self.cfg
-        self.datas = [mujoco.MjData(self.sim.model) for _ in range(max(1, cfg.threads))]
-        with rollout.Rollout(nthread=cfg.threads if cfg.threads > 1 else 0) as pool:
+        threads = self.options.threads
+        self.datas = [mujoco.MjData(self.sim.model) for _ in range(max(1, threads))]
+        with rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
             self.pool = pool
             while self.active.any():
                 for i in np.flatnonzero(self.active & (self.next_step == self.step)):
@@ -400,17 +360,18 @@ class _Batch:
         """Log the events of execution ``i`` scheduled at or after its last step (the run
         stopped ``settle`` after the phase reached its end) as not applied."""
         q, end = self.queries[i], int(self.step[i])
-        for step, _, kind, _, _ in q.events[self.next_event[i]:]:
+        why = (f"the simulation diverged at step {q.unstable_step}" if q.unstable_step >= 0
+               else f"execution ended before the event (last step {end})")
+        for due in q.events[self.next_event[i]:]:
             q.applied.append(AppliedEvent(
-                kind=kind, t=step * self.h, step=step, phase=float(self.sample[i]), sample=-1,
-                ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=False,
-                note=f"execution ended before the event (last step {end})"))
+                kind=due.kind, t=due.step * self.h, step=due.step, phase=float(self.sample[i]),
+                sample=-1, ratio=1.0, ik_failures=0, qd_ref_jump=0.0, applied=False, note=why))
         self.next_event[i] = len(q.events)
 
     def advance(self, rows: np.ndarray, ends: np.ndarray, free: bool) -> None:
         """Simulate the executions ``rows`` from their steps to ``ends`` (one rollout), keep
         their steps (free: up to the first tick whose error is above the threshold)."""
-        sim, cfg, tick = self.sim, self.cfg, self.tick
+        sim, opts, tick = self.sim, self.options, self.tick
         h = self.h
         start = self.step[rows]
         n = ends - start
@@ -464,25 +425,36 @@ class _Batch:
         # (implicitfast integrates the damping at the step's end). A position set-point at
         # t_{m+1} would put the arm one step ahead of its reference (speed x timestep).
         control[:, :, ctl["ctrl"]] = qr[:, :-1] + (sim.kv / sim.kp) * qd_ref[:, 1:]
-        control[:, :, xfrc:xfrc + 3] = self.force[rows, None, :]
-        control[:, :, eq] = (self.holds[rows] > 0)[:, None]
-        control[:, :, mocap:mocap + 3] = self.anchor[rows, None, :]
+        contacts = self.contacts
+        control[:, :, xfrc:xfrc + 3] = contacts.force[rows, None, :]
+        control[:, :, eq] = (contacts.holds[rows] > 0)[:, None]
+        control[:, :, mocap:mocap + 3] = contacts.anchor[rows, None, :]
         states = np.empty((len(rows), width, sim.state_size))
         sensors = np.empty((len(rows), width, sim.model.nsensordata))
         self.pool.rollout([sim.model] * len(rows), self.datas, self.state[rows], control,
                           control_spec=CONTROL_SPEC, skip_checks=True, nstep=width,
                           state=states, sensordata=sensors)
         self.simulated += len(rows) * width
+        # A diverged step: MuJoCo resets the arm when it finds a NaN, infinite or huge value
+        # (its time goes back to 0), or the state is not finite. The log ends before it.
+        expected = (start[:, None] + offset[None, 1:width + 1]) * h
+        broken = ((np.abs(states[..., 0] - expected) > 0.5 * h)
+                  | ~np.all(np.isfinite(states), axis=-1) | ~np.all(np.isfinite(sensors), axis=-1))
+        broken &= offset[None, :width] < n[:, None]
+        unstable = broken.any(axis=1)
+        diverged = np.where(unstable, np.argmax(broken, axis=1), n)
+        n = np.minimum(n, diverged)
         # Sensor row m is the state before step m (time t_m, like the reference's row m).
         tcp_ref = self.fk(qr[:, :width].reshape(-1, sim.dof)).reshape(len(rows), width, 4, 4)
         err = np.linalg.norm(sensors[..., sim.sensors["tcp_pos"]] - tcp_ref[..., :3, 3], axis=-1)
-        if free and cfg.phase_stop:
+        if free and opts.phase_stop:
             # err[:, m] is the error seen at the boundary m + 1 (measured at t_m).
             ticks = (at[:, 1:] % tick == 0) & (offset[None, 1:width + 1] < n[:, None])
-            over = ticks & (err > cfg.stop_free)
+            over = ticks & (err > opts.stop_free)
             cut = over.any(axis=1)
             n = np.where(cut, np.argmax(over, axis=1) + 1, n)
             boundary_end |= cut
+        unstable &= n == diverged  # (a chunk cut before it simulates that step again)
         ended = has_end & (k_end <= n)
         self.done[rows[ended]] = start[ended] + k_end[ended]
         self.limit[rows[ended]] = new_limit[ended]
@@ -499,15 +471,17 @@ class _Batch:
                                    sig[r, :m], tcp_ref[r, :m]))
         self.step[rows] = start + n
         self.retarget[rows] |= boundary_end
-        if cfg.phase_stop:  # the arm's own phase, where g < 1 needs it
-            far = boundary_end & (self.error[rows] > cfg.stop_free)
+        if opts.phase_stop:  # the arm's own phase, where g < 1 needs it
+            far = boundary_end & (self.error[rows] > opts.stop_free) & ~unstable
             if far.any():
                 r = np.flatnonzero(far)
                 tcp = sensors[r, last[r]][:, sim.sensors["tcp_pos"]]
-                paths = np.stack([self.queries[i].plan[:, :3] for i in rows[r]])
+                paths = np.stack([self.queries[i].tcp for i in rows[r]])
                 arm = ph.nearest_samples(paths, tcp, sig[r, last[r]], _RETREAT_WINDOW)
                 self.arm_phase[rows[r]] = ph.unwarp(arm, self.T - 1, self.ease[rows[r]])
-        self.active[rows] = self.step[rows] < self.limit[rows]
+        self.active[rows] = (self.step[rows] < self.limit[rows]) & ~unstable
+        for r in np.flatnonzero(unstable):
+            self.queries[rows[r]].unstable_step = int(start[r] + n[r])
 
     def rows(self, i: int) -> tuple[np.ndarray, ...]:
         """Execution ``i``'s log rows: sensors, q_ref, qd_ref, qdd_ref, sigma, tcp_ref."""
@@ -521,22 +495,15 @@ _RETREAT_WINDOW = 25  # samples behind the phase searched for the arm's own phas
 
 
 def _max_time(q: Query, settle: float) -> float:
-    held = sum(ev.t1 - ev.t0 for _, _, kind, ev, _ in q.events if kind == "hold_start")
+    held = sum(e.event.t1 - e.event.t0 for e in q.events if e.kind == "hold_start")
     return 2.0 * q.duration + held + settle + 1.0
 
 
-def _inside(point: np.ndarray, spheres, dims) -> int | None:
-    """Index of the first sphere containing ``point`` (in the dimensions ``dims``), or None."""
-    c = np.asarray(spheres.centers, dtype=np.float64).reshape(-1, len(dims))
-    r = np.asarray(spheres.radii, dtype=np.float64).reshape(-1)
-    d = np.linalg.norm(point[list(dims)] - c, axis=1)
-    hit = np.flatnonzero(d < r)
-    return int(hit[0]) if hit.size else None
-
-
-def run(sim: SimRobot, queries: list[Query], cfg: Settings) -> tuple[list[tuple], int]:
-    """Simulate every query to its end (fills ``applied`` and ``done_step``); returns each
-    query's log rows (see ``_Batch.rows``) and the env-steps simulated."""
-    batch = _Batch(sim, queries, cfg)
+def run(sim: SimRobot, queries: list[Query], options: ExecuteOptions, space: Space,
+        retiming) -> tuple[list[tuple], int]:
+    """Simulate every query to its end (fills ``applied``, ``done_step`` and
+    ``unstable_step``); returns each query's log rows (see ``_Batch.rows``) and the env-steps
+    simulated."""
+    batch = _Batch(sim, queries, options, space, retiming)
     batch.run()
     return [batch.rows(i) for i in range(len(queries))], batch.simulated

@@ -28,19 +28,29 @@ class ExecutionLog(NamedTuple):
             warp (:func:`~mtm_jax.execution.phase.warp`).
         joint_force: ``(N, J)`` total actuator force on each joint (N m).
         limit_force: ``(N, J)`` joint-limit constraint force (non-zero: at a limit).
-        demo: ``(T, 6)`` the demo in task space (position m, rotation vector rad).
-        plan_initial: ``(T, 6)`` the plan before any event (Algorithm 4 lines 1-6).
-        plan: ``(T, 6)`` the plan as executed (samples kept at each re-plan, the last re-plan
+        demo: ``(T, D)`` the demo in the plan's coordinates: task space ``D = 6`` (position
+            m, rotation vector rad) or joint space ``D = J`` (rad).
+        plan_initial: ``(T, D)`` the plan before any event (Algorithm 4 lines 1-6).
+        plan: ``(T, D)`` the plan as executed (samples kept at each re-plan, the last re-plan
             after them).
-        joints_plan: ``(T, J)`` the IK of ``plan`` (the reference's samples).
-        ik_success: ``(T,)`` bool, per sample of ``joints_plan``.
+        joints_plan: ``(T, J)`` the joints of ``plan`` (the reference's samples): its IK in
+            task space, ``plan`` itself in joint space.
+        ik_success: ``(T,)`` bool, per sample of ``joints_plan``: the IK met its tolerances
+            (with ``priority="position"``: the position tolerance); all True in joint space.
         goal: ``(4, 4)`` the final goal pose.
         events: the :class:`~mtm_jax.execution.AppliedEvent` entries, in time order.
         metrics: dict of floats, ints and bools (see :func:`compute_metrics`).
         status: int, a :class:`mtm_jax.results.Status` code: ``SUCCESS``, or the first of
-            ``IK_NOT_CONVERGED``, ``EVENT_NOT_APPLIED``, ``JOINT_LIMIT``, ``GOAL_NOT_REACHED``
-            (position or, with an orientation mask, rotation at the end; see
-            :func:`status_of`) that applies.
+            ``SIMULATION_UNSTABLE``, ``IK_NOT_CONVERGED``, ``ORIENTATION_NOT_MET``,
+            ``EVENT_NOT_APPLIED``, ``JOINT_LIMIT``, ``GOAL_NOT_REACHED`` (position or, with
+            an orientation mask, rotation at the end; see :func:`status_of`) that applies.
+        tcp_plan, tcp_plan_initial: ``(T, 3)`` m, the TCP positions of ``plan`` and
+            ``plan_initial`` (the first three columns in task space, their forward
+            kinematics in joint space).
+        ik_rotation_error: ``(T,)`` rad, the orientation error of each sample of
+            ``joints_plan`` against the plan (the tool-axis angle for ``"position+axis"``,
+            the rotation angle for ``"pose"``; NaN for ``"position"`` and in joint space).
+        space: ``"task"`` or ``"joint"``: where the plan was morphed.
     """
 
     t: np.ndarray
@@ -64,6 +74,10 @@ class ExecutionLog(NamedTuple):
     events: tuple
     metrics: dict
     status: int
+    tcp_plan: np.ndarray = None
+    tcp_plan_initial: np.ndarray = None
+    ik_rotation_error: np.ndarray = None
+    space: str = "task"
 
     @property
     def success(self) -> bool:
@@ -101,7 +115,8 @@ def _axis_angle(a: np.ndarray, b: np.ndarray) -> float:
 
 def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration: float,
                     reach_tolerance: float, velocity_limit: np.ndarray,
-                    effort_limit: np.ndarray, phase_end: float) -> dict:
+                    effort_limit: np.ndarray, phase_end: float, rotation_tolerance: float,
+                    unstable_time: float = float("nan")) -> dict:
     """The numbers of one execution.
 
     Keys (lengths in m, angles in rad, times in s):
@@ -110,8 +125,9 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
             (``"pose"``) or NaN (``"position"``) at the end.
         max_tracking_error, rms_tracking_error: TCP vs the reference's TCP (``tcp_ref``).
         path_deviation: largest distance of the executed TCP path from the plan as executed
-            (``plan``, as a polyline, within 3 samples of where the reference is);
-            deviation_from_initial_plan: the same from ``plan_initial`` (within 6 samples).
+            (``tcp_plan``, as a polyline, within 3 samples of where the reference is);
+            deviation_from_initial_plan: the same from ``tcp_plan_initial`` (within 6
+            samples).
         time_to_goal: first time after which the TCP stays within ``reach_tolerance`` of the
             final goal (NaN if it never does); motion_time: when the phase reached the goal
             sample (NaN if it never did).
@@ -119,12 +135,20 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
             of the TCP velocity over one step).
         ik_failures: failed IK samples of the joint plan as executed (``~ik_success``: a
             sample a re-plan replaced before it was reached does not count).
+        max_ik_rotation_error: rad, largest of ``ik_rotation_error`` (NaN where none is
+            tracked); ik_rotation_misses: samples whose orientation error is above the IK's
+            rotation tolerance (``rotation_tolerance``; 0 where none is tracked).
+        min_limit_margin: rad (m), the smallest distance of the joint plan to a finite
+            joint limit (negative: beyond it).
         joint_limit_steps: steps at which a joint-limit constraint acted;
         max_limit_violation: largest excursion of a joint beyond its limits (rad).
         effort_saturation_steps: steps at which some joint's actuator force was at its effort
             limit; max_velocity_ratio: largest ``|qd| / velocity limit`` (NaN without limits).
         events_not_applied: count; max_qd_ref_jump: largest reference velocity jump at an
             event (rad/s).
+        peak_qdd_ref: rad/s^2, the reference's largest joint acceleration.
+        simulation_unstable: the simulation diverged (the log ends before that step);
+            unstable_time: s, when (NaN if it did not).
         steps: simulation steps.
     """
     p, p_ref = log.tcp[:, :3, 3], log.tcp_ref[:, :3, 3]
@@ -158,40 +182,58 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
     vel_ratio = (float(np.max(np.abs(log.qd[:, finite_vel]) / velocity_limit[finite_vel]))
                  if finite_vel.any() else float("nan"))
     jumps = [e.qd_ref_jump for e in log.events if e.kind in ("goal_move", "obstacle")]
+    rot = np.asarray(log.ik_rotation_error, dtype=np.float64)
+    tracked = np.isfinite(rot)
+    room = np.minimum(log.joints_plan - lo, hi - log.joints_plan)
+    room = room[:, np.isfinite(lo) & np.isfinite(hi)]
     return {
         "goal_error": float(to_goal[-1]),
         "goal_rotation_error": rot_err,
         "max_tracking_error": float(np.max(err)),
         "rms_tracking_error": float(np.sqrt(np.mean(err ** 2))),
-        "path_deviation": float(np.max(_path_distance(p, log.phase, log.plan[:, :3], 3))),
+        "path_deviation": float(np.max(_path_distance(p, log.phase, log.tcp_plan, 3))),
         "deviation_from_initial_plan": float(np.max(_path_distance(p, log.phase,
-                                                                   log.plan_initial[:, :3], 6))),
+                                                                   log.tcp_plan_initial, 6))),
         "time_to_goal": time_to_goal,
         "motion_time": float(log.t[reached[0]]) if reached.size else float("nan"),
         "nominal_duration": float(duration),
         "peak_tcp_speed": float(np.max(np.linalg.norm(log.tcp_vel, axis=1))),
         "peak_tcp_acceleration": float(np.max(acc)),
         "ik_failures": int(np.sum(~np.asarray(log.ik_success, dtype=bool))),
+        "max_ik_rotation_error": float(np.max(rot[tracked])) if tracked.any() else float("nan"),
+        "ik_rotation_misses": int(np.sum(rot[tracked] > rotation_tolerance)),
+        "min_limit_margin": float(np.min(room)) if room.size else float("inf"),
         "joint_limit_steps": int(np.sum(np.any(log.limit_force != 0.0, axis=1))),
         "max_limit_violation": float(np.max(violation)),
         "effort_saturation_steps": int(np.sum(np.any(saturated, axis=1))),
         "max_velocity_ratio": vel_ratio,
         "events_not_applied": int(sum(not e.applied for e in log.events)),
         "max_qd_ref_jump": float(max(jumps)) if jumps else 0.0,
+        "peak_qdd_ref": float(np.max(np.abs(log.qdd_ref))),
+        "simulation_unstable": bool(np.isfinite(unstable_time)),
+        "unstable_time": float(unstable_time),
         "steps": int(len(log.t)),
     }
 
 
 def status_of(metrics: dict, goal_tolerance: float, mask: str,
-              goal_rotation_tolerance: float) -> int:
+              goal_rotation_tolerance: float,
+              path_rotation_tolerance: float = float("inf")) -> int:
     """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`).
 
-    The goal is reached when ``goal_error <= goal_tolerance`` (m) and, for the masks that
-    track an orientation (``"pose"``, ``"position+axis"``), ``goal_rotation_error <=
-    goal_rotation_tolerance`` (rad).
+    A diverged simulation is never a success. The goal is reached when ``goal_error <=
+    goal_tolerance`` (m) and, for the masks that track an orientation (``"pose"``,
+    ``"position+axis"``), ``goal_rotation_error <= goal_rotation_tolerance`` (rad); with
+    position-first IK the orientation along the plan counts only where it is beyond
+    ``path_rotation_tolerance`` (rad).
     """
+    if metrics.get("simulation_unstable", False):
+        return int(Status.SIMULATION_UNSTABLE)
     if metrics["ik_failures"] > 0:
         return int(Status.IK_NOT_CONVERGED)
+    worst = metrics.get("max_ik_rotation_error", float("nan"))
+    if np.isfinite(worst) and worst > path_rotation_tolerance:
+        return int(Status.ORIENTATION_NOT_MET)
     if metrics["events_not_applied"] > 0:
         return int(Status.EVENT_NOT_APPLIED)
     if metrics["joint_limit_steps"] > 0 or metrics["max_limit_violation"] > 0:

@@ -222,7 +222,7 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
     assert log.metrics["max_tracking_error"] < 2e-3
     assert log.metrics["effort_saturation_steps"] == 0
     assert log.metrics["max_velocity_ratio"] < 1.0
-    with pytest.raises(ValueError, match=r"q_start\(s\)\[0\]: its TCP is"):
+    with pytest.raises(ValueError, match=r"q_start: its TCP is"):
         execute(ur5e_sim, demo, demo[0], goal, 3.0, mask="pose", q_start=q[-1])
 
 
@@ -247,7 +247,7 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
                                                 ">= 0"),
     (dict(options=ExecuteOptions(threads=0)), r"options\.threads: expected an integer >= 1"),
     (dict(options=ExecuteOptions(phase_stop="yes")), r"options\.phase_stop"),
-    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar or \(1,\)"),
+    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar, got shape \(2,\)"),
 ])
 def test_bad_input_is_an_error_before_simulating(katana_sim, letter, ends, change, match):
     args = dict(start=ends[0], goal=ends[1], duration=DURATION)
@@ -306,7 +306,8 @@ def test_a_release_after_the_log_has_no_release_speed(katana_sim, letter, ends):
 
     chunk = [(ends[0], ends[1], [], {"_release": 100.0}),
              (ends[0], ends[1], [], {"_release": 1.0})]
-    recs = compute_chunk(SimpleNamespace(duration=DURATION), katana_sim, letter, chunk)
+    recs = compute_chunk(SimpleNamespace(duration=DURATION, mask="position+axis"), katana_sim,
+                         letter, chunk)
     assert recs[0]["extra"]["release_speed_ratio"] is None
     assert 0.0 < recs[1]["extra"]["release_speed_ratio"] <= 1.0  # the same run: its own peak
 
@@ -409,3 +410,59 @@ def test_ur5e_start_branch_is_chosen_for_the_whole_plan(ur5e_sim):
                                atol=2e-6)
     assert log.metrics["goal_error"] < 1e-4
 
+
+
+def test_a_diverged_simulation_is_never_a_success(katana_sim, letter, ends):
+    """Issue #18 item 4: a 1e8 N push makes MuJoCo find a huge acceleration and reset the arm
+    to q = 0. The run must say so (SIMULATION_UNSTABLE) and its log end before the reset:
+    every logged TCP is the FK of its logged joints and moves less than 1 cm per step."""
+    log = execute(katana_sim, letter[::4], *ends, 2.0, events=[Push(0.5, 0.51, [1e8, 0, 0])])
+    assert log.status == Status.SIMULATION_UNSTABLE and not log.success
+    m = log.metrics
+    assert m["simulation_unstable"] and 0.5 <= m["unstable_time"] <= 0.52
+    assert log.t[-1] < m["unstable_time"]
+    np.testing.assert_allclose(log.tcp[-50:], katana_sim.robot.fk(log.q[-50:]), atol=1e-9)
+    assert np.max(np.linalg.norm(np.diff(log.tcp[:, :3, 3], axis=0), axis=1)) < 0.01
+    assert not log.events[-1].applied and "diverged" in log.events[-1].note  # push_end
+
+
+def test_robustness_tables_never_count_a_diverged_run():
+    from experiments.execution.compute import robustness_outcomes
+
+    row = dict(goal_error_mm=0.0, ik_failures=0, joint_limit_steps=0, events_not_applied=0,
+               hold_s=0.0, push_N=1e8, max_tracking_error_mm=0.1, release_speed_ratio=None,
+               acceleration_vs_nominal=1.0, time_to_goal_s=1.0)
+    out = robustness_outcomes([dict(row, status="simulation unstable"),
+                               dict(row, status="success")])
+    assert out["within_0.1mm_of_goal"] == 1 and out["simulation_unstable"] == 1
+    assert out["without_ik_failures_within_0.1mm"] == 1
+
+
+def test_an_obstacle_may_appear_where_the_arm_has_been(katana_sim, letter, ends):
+    """Issue #19 item 9b: a circle on the start position, appearing 1.5 s after the arm left
+    it, is no reason to refuse the run (the start is behind the arm)."""
+    circle = mtm_jax.Spheres(ends[0][None, :2, 3], np.array([0.004]))
+    log = execute(katana_sim, letter[::4], *ends, 2.0, obstacle_dims=(0, 1),
+                  events=[ObstacleAppears(1.5, circle)])
+    (ev,) = log.events
+    assert ev.kind == "obstacle" and ev.applied
+    assert log.status == Status.SUCCESS
+
+
+@pytest.mark.parametrize("change, match, absent", [
+    (dict(start=np.full((4, 4), np.nan)), r"^start: pose has non-finite entries$", "starts"),
+    (dict(demo=np.tile(np.eye(4), (3, 1, 1))), r"^demo: expected TCP poses \(T, 4, 4\) with T >= 4",
+     "(1, T"),
+    (dict(start=np.eye(3)), r"^start: expected a \(4, 4\) TCP pose, got shape \(3, 3\)$", "(1,"),
+    (dict(q_start=np.zeros(3)), r"^q_start: expected shape \(5,\)", "(1,"),
+    (dict(duration=0.3), r"^duration: 0.3 s is too short for options.ease_time = 0.1 s", ""),
+])
+def test_errors_of_one_execution_name_its_own_arguments(katana_sim, letter, ends, change,
+                                                         match, absent):
+    """Issue #19 items 2 and 9b: no batch axis ("starts", "(1, T, 4, 4)") in the errors of a
+    single execution; a duration too short for the ease is an error naming ``duration``."""
+    args = dict(demo=letter, start=ends[0], goal=ends[1], duration=DURATION)
+    args.update(change)
+    with pytest.raises(ValueError, match=match) as info:
+        execute(katana_sim, **args)
+    assert absent == "" or absent not in str(info.value)

@@ -143,7 +143,9 @@ def test_paper_ratio_by_hand_and_its_undefined_case():
     """Lines 11 and 17 by hand (chords ``max_j |E_k - E_T|``); an old remainder already at
     its end with a new one that moves has no ratio (1, said in the note); any other bad
     input is an error, not a kept time step."""
-    from mtm_jax.execution._planning import paper_ratio
+    from mtm_jax.execution._planning import PaperRetiming
+
+    paper_ratio = PaperRetiming().ratio
 
     before = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0], [3.0, 1.0]])
     after = before.copy()
