@@ -107,27 +107,30 @@ def turns_into_limits(paths: np.ndarray, ok: np.ndarray, lower: np.ndarray, uppe
     return np.where(multi_turn, best_k, 0).astype(np.int64)
 
 
-def best_branch(paths: np.ndarray, ok: np.ndarray, lower: np.ndarray, upper: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def best_branch(paths: np.ndarray, ok: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                exact: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The rollout to keep per trajectory.
 
     Args:
         paths: ``(B, K, T, n)`` shifted joint paths (see :func:`turns_into_limits`).
         ok: ``(B, K, T)`` solved samples.
         lower, upper: ``(n,)`` joint limits.
+        exact: ``(B, K, T)`` or None: of the solved samples, those that met every tolerance
+            (position first: the orientation too); counted after ``ok``, before the room.
     Returns:
         ``(index (B,), solved (B,))``: the rollout with the most samples solved within the
-        limits (ties: the largest smallest distance to a limit along the path, relative to each
-        joint's range), and that number of samples.
+        limits (ties: the most ``exact`` ones, then the largest smallest distance to a limit
+        along the path, relative to each joint's range), and that number of samples.
     """
     inside = np.all((paths >= lower) & (paths <= upper), axis=-1) & ok
     solved = inside.sum(axis=-1)  # (B, K)
+    met = (inside & exact).sum(axis=-1) if exact is not None else np.zeros_like(solved)
     span = upper - lower
     finite = np.isfinite(span)
     room = np.minimum(paths - lower, upper - paths) / np.where(finite, span, 1.0)
     room = np.where(finite, room, 0.5).min(axis=-1)  # unbounded joints: never binding
     room = np.where(inside, room, np.inf).min(axis=-1)
     room = np.where(np.isfinite(room), room, -1.0)
-    order = np.lexsort((room, solved), axis=-1)  # last key first: solved, then room
+    order = np.lexsort((room, met, solved), axis=-1)  # last key first: solved, met, room
     index = order[:, -1]
     return index, solved[np.arange(len(index)), index]

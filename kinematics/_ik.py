@@ -60,6 +60,7 @@ _STOP_MARGIN = 1e-2  # iterate until the errors are this fraction of the toleran
 _STALL = 1e-10  # rad: position first, an accepted step that removes less orientation error
 # than this ends the solve (the orientation is the nearest the position allows)
 _CORRECTIONS = 3  # position first: Gauss-Newton steps back onto the position per trial
+_MAX_STEP = 0.25  # rad (m): position first, the largest joint change of an orientation step
 
 
 class IKConfig(NamedTuple):
@@ -367,6 +368,13 @@ def _null_step(J_p, J_r, e_r, lam, free):
     return N @ z
 
 
+def _capped(dq):
+    """``dq`` scaled down to at most :data:`_MAX_STEP` in every joint (a trust region for the
+    orientation step: near a singularity an undamped one can be a whole turn of a wrist,
+    which the position step would follow onto another branch)."""
+    return dq * jnp.minimum(1.0, _MAX_STEP / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300))
+
+
 def _free(q, dq, lower, upper):
     """Joints free to move: not at a bound that ``dq`` pushes out of the box."""
     return ~(((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0)))
@@ -447,7 +455,7 @@ def _prioritized(chain: Chain, mask: str, prm: IKParams, target, q0):
         d2 = _pinv_step(J_p, e_p, _LAMBDA_MIN, ones)
         d2 = _pinv_step(J_p, e_p, _LAMBDA_MIN, _free(s.q_try, d2, lower, upper))
         q_try = jnp.where(correcting, jnp.clip(s.q_try + d2, lower, upper),
-                          jnp.clip(q + jnp.where(phase == 1, d1, d0), lower, upper))
+                          jnp.clip(q + jnp.where(phase == 1, _capped(d1), d0), lower, upper))
         steps = s.steps + jnp.where(correcting, zero, one)
         return _PriorityState(q, ep, er, Jp, Jr, pos, rot, lam, gain, phase, corrections,
                               steps, s.evaluations + 1, q_try)

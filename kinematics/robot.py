@@ -372,11 +372,13 @@ class Robot:
         roll = self._rollout(cfg, targets[rows_b], cand[rows_b, rows_k], relaxed)
         paths = np.zeros((B, _BRANCHES, T, n))
         ok = np.zeros((B, _BRANCHES, T), dtype=bool)
+        exact = np.zeros((B, _BRANCHES, T), dtype=bool)
         paths[rows_b, rows_k] = roll.q
         ok[rows_b, rows_k] = roll.solved
+        exact[rows_b, rows_k] = roll.success
         turns = turns_into_limits(paths, ok, self.lower, self.upper, self._multi_turn)
         paths += TURN * turns[:, :, None, :]
-        branch, solved = best_branch(paths, ok, self.lower, self.upper)
+        branch, solved = best_branch(paths, ok, self.lower, self.upper, exact)
         rows = np.arange(B)
         start = np.clip(cand[rows, branch] + TURN * turns[rows, branch], self.lower, self.upper)
         return start, solved, branch, found
