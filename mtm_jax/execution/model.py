@@ -1,10 +1,11 @@
-"""The simulated arm: a MuJoCo model built from the project's own URDF (:func:`build_model`).
+"""The simulated arm: a MuJoCo model built from a robot's URDF (:func:`build_model`).
 
 The URDF is read by MuJoCo's own importer (``mujoco.MjSpec.from_file``), so joint frames, axes
 and limits are the file's; static links are kept as bodies (``fusestatic`` off), so the end
 link's frame exists and carries the TCP site, which equals :meth:`kinematics.Robot.fk` (tested
-to <= 1e-12 m on random joint vectors). The URDFs have no inertials: they are added from
-:mod:`mtm_jax.execution._inertials` (sources there). Each joint gets a position actuator
+to <= 1e-12 m on random joint vectors). The shipped URDFs have no inertials: they are added
+from :mod:`mtm_jax.execution._inertials` (sources there); another URDF's own ``<inertial>``
+elements are used. Each joint gets a position actuator
 (PD: ``force = kp (ctrl - q) - kv qd``, the damping integrated implicitly by ``implicitfast``),
 its URDF effort limit as the joint's actuator force range (the arm's motors saturate there;
 gravity compensation goes through the actuators and counts against it), armature, and gravity
@@ -137,14 +138,27 @@ def _per_joint(name: str, value, n: int, positive: bool = True) -> np.ndarray:
 
 
 def _inertials_for(robot, masses) -> tuple[LinkInertial, ...]:
-    if robot.name not in INERTIALS:
-        urdf = ("its URDF has none either" if robot.inertia is None else
-                "its URDF's <inertial> elements are not used for simulation (the shipped "
-                "models' documented estimates are): add an entry to "
-                "mtm_jax.execution._inertials.INERTIALS")
+    """The shipped robot's documented estimates, else the URDF's own ``<inertial>`` elements
+    (each moving body lumped with the links rigidly attached to it,
+    :class:`kinematics.BodyInertia`)."""
+    if robot.name in INERTIALS:
+        table = INERTIALS[robot.name]
+    elif robot.inertia is not None:
+        child = {j.name: j.child for j in robot.urdf.joints}
+        bi = robot.inertia
+        table = tuple(LinkInertial(child[name], float(bi.mass[i]), tuple(bi.com[i]),
+                                   np.array(bi.inertia[i]), "link",
+                                   f"{robot.urdf_path.name}: <inertial> (lumped with the links "
+                                   "rigidly attached)")
+                      for i, name in enumerate(robot.joint_names))
+        light = [li.link for li in table if not li.mass > 0]
+        if light:
+            raise ValueError(f"robot {robot.name!r}: the moving link {light[0]!r} has no mass "
+                             f"in {robot.urdf_path} (give it an <inertial> with mass > 0)")
+    else:
         raise ValueError(f"robot {robot.name!r}: no inertial data is known for it (shipped: "
-                         f"{sorted(INERTIALS)}); {urdf}")
-    table = INERTIALS[robot.name]
+                         f"{sorted(INERTIALS)}) and its URDF {robot.urdf_path} has no "
+                         "<inertial> elements: add them to the URDF")
     if masses is None:
         return table
     m = _per_joint("masses", masses, len(table))
@@ -163,12 +177,15 @@ def _com_in_link(robot, index: int, inertial: LinkInertial) -> np.ndarray:
 
 
 def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float = 1.0,
-                masses=None, *, armature=None, bandwidth: float = 10.0,
+                masses=None, *, armature=None, bandwidth: float = 20.0,
                 hold_time_constant: float = 0.01) -> SimRobot:
     """A MuJoCo model of ``robot`` for :func:`~mtm_jax.execution.execute`.
 
     Args:
-        robot: a :class:`kinematics.Robot` or a shipped robot's name (``"katana"``, ``"ur5e"``).
+        robot: a :class:`kinematics.Robot`, a shipped robot's name (``"katana"``, ``"ur5e"``)
+            or the path of a URDF file. A shipped robot gets the documented inertials of
+            :mod:`._inertials`; any other robot its URDF's ``<inertial>`` elements (every moving
+            link needs one) and no armature unless ``armature`` is given.
         kp, kv: PD gains, scalars or ``(J,)``. ``None`` (default): critically damped gains of
             natural frequency ``bandwidth`` for the largest diagonal entry of the joint-space
             mass matrix (armature included) over 64 configurations drawn within the joint
@@ -181,7 +198,9 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
             a model mismatch; each link keeps its centre of mass, its inertia scales.
         armature: rotor inertia per joint (kg m^2), scalar or ``(J,)``; ``None``: the robot's
             estimate (``_inertials.ARMATURE``).
-        bandwidth: Hz, for the default gains.
+        bandwidth: Hz, for the default gains (20: the TCP lags its reference by ~0.1 mm
+            on the shipped demos; the lag of a PD without acceleration feed-forward falls as
+            1 / bandwidth^2).
         hold_time_constant: s, stiffness of the hold spring-damper (MuJoCo ``solref``
             time constant, critically damped); at least 2 ``timestep``.
 
@@ -189,7 +208,8 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
         :class:`SimRobot`.
 
     Raises:
-        ValueError: an unknown robot without inertials, or a bad argument (named).
+        ValueError: a robot without inertials (or with a massless moving link, or movable
+            joints off the chain), or a bad argument (named).
     """
     if isinstance(robot, (str, Path)):
         import kinematics
@@ -206,8 +226,8 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
         raise ValueError(f"hold_time_constant: expected >= 2 timestep = {2 * timestep} s, got "
                          f"{hold_time_constant!r}")
     inertials = _inertials_for(robot, masses)
-    arm = _per_joint("armature", ARMATURE[robot.name] if armature is None else armature, n,
-                     positive=False)
+    arm = _per_joint("armature", ARMATURE.get(robot.name, 0.0) if armature is None
+                     else armature, n, positive=False)
     effort, velocity = _given(robot.effort_limit), _given(robot.velocity_limit)
 
     spec = mujoco.MjSpec.from_file(str(robot.urdf_path))
@@ -241,6 +261,14 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
         body.fullinertia = [li.inertia[0, 0], li.inertia[1, 1], li.inertia[2, 2],
                             li.inertia[0, 1], li.inertia[0, 2], li.inertia[1, 2]]
         body.gravcomp = float(gravcomp)
+    if robot.name not in INERTIALS:  # the URDF's inertials: the rigidly attached links are
+        moving = {li.link for li in inertials}  # lumped into the moving bodies already
+        for body in spec.bodies:
+            if body.name not in moving and body.name != "world" and not body.mocap:
+                body.explicitinertial = True
+                body.mass = 0.0
+                body.inertia = [0.0, 0.0, 0.0]
+                body.fullinertia = [float("nan")] * 6
     end = spec.body(robot.end_link)
     end.explicitinertial = True  # massless, with its (unused) centre at the TCP, where
     end.mass = 0.0               # xfrc_applied pushes act
@@ -276,6 +304,10 @@ def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float
     sense("joint_force", S.mjSENS_JOINTACTFRC, O.mjOBJ_JOINT, robot.joint_names)
     sense("limit_force", S.mjSENS_JOINTLIMITFRC, O.mjOBJ_JOINT, robot.joint_names)
     model = spec.compile()
+    if model.nq != n:
+        raise ValueError(f"robot {robot.name!r}: {robot.urdf_path} has {model.nq} movable "
+                         f"joints, the chain to {robot.end_link!r} {n}: joints off the chain "
+                         "(e.g. fingers) are not supported")
     if model.nsensordata != max(s.stop for s in sensors.values()):
         raise RuntimeError("sensor layout mismatch")  # pragma: no cover - a MuJoCo change
     hold_id = model.equality(_HOLD_EQ).id

@@ -106,9 +106,9 @@ def test_gravity_compensation_holds_the_arm_and_its_absence_sags_by_g_over_kp(ka
 
 
 def test_default_gains_are_critically_damped(katana_sim):
-    # kp = w^2 M, kv = 2 w M for one w = 2 pi 10 Hz: kv^2 = 4 kp M and kp / M = w^2.
-    m_diag = katana_sim.kv / (2 * 2 * np.pi * 10.0)
-    np.testing.assert_allclose(katana_sim.kp, (2 * np.pi * 10.0) ** 2 * m_diag, rtol=1e-12)
+    # kp = w^2 M, kv = 2 w M for one w = 2 pi 20 Hz: kv^2 = 4 kp M and kp / M = w^2.
+    m_diag = katana_sim.kv / (2 * 2 * np.pi * 20.0)
+    np.testing.assert_allclose(katana_sim.kp, (2 * np.pi * 20.0) ** 2 * m_diag, rtol=1e-12)
     assert np.all(m_diag >= 0.01)  # at least the armature
     sim = build_model("katana", kp=200.0, kv=[1, 2, 3, 4, 5])
     np.testing.assert_array_equal(sim.kp, np.full(5, 200.0))
@@ -116,7 +116,7 @@ def test_default_gains_are_critically_damped(katana_sim):
 
 
 def test_one_gain_given_the_other_damps_it_critically(katana_sim):
-    m_diag = katana_sim.kv / (2 * 2 * np.pi * 10.0)  # the default gains' M_jj (test above)
+    m_diag = katana_sim.kv / (2 * 2 * np.pi * 20.0)  # the default gains' M_jj (test above)
     stiff = build_model("katana", kp=[300.0, 250.0, 200.0, 50.0, 20.0])
     np.testing.assert_allclose(stiff.kv, 2 * np.sqrt(stiff.kp * m_diag), rtol=1e-12)
     damped = build_model("katana", kv=3.0)
@@ -146,3 +146,54 @@ def test_masses_argument_scales_the_links(katana_sim):
 def test_bad_arguments_name_themselves(kwargs, match):
     with pytest.raises(ValueError, match=match):
         build_model("katana", **kwargs)
+
+
+def test_a_urdf_with_inertials_is_simulated_with_them(tmp_path):
+    """``build_model(path)`` of a robot outside the shipped table uses its URDF's
+    ``<inertial>`` elements; a link rigidly attached to a moving one (the flange) is lumped
+    into it. Checked against the file's numbers placed by MuJoCo's own kinematics."""
+    import re
+
+    from kinematics import ROBOTS_DIR
+
+    text = (ROBOTS_DIR / "katana.urdf").read_text()
+    text = text.replace('<robot name="katana"', '<robot name="katana_inertial"')
+    parts = {f"katana_link{i}": (0.5 + 0.1 * i, (0.01 * i, -0.005, 0.02)) for i in range(1, 6)}
+    parts["katana_flange"] = (0.2, (0.0, 0.01, 0.03))
+
+    def inertial(m, c):
+        xyz = " ".join(str(v) for v in c)
+        return (f'<link name="{{}}"><inertial><origin xyz="{xyz}" rpy="0 0 0"/>'
+                f'<mass value="{m}"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" '
+                f'izz="0.0015"/></inertial></link>')
+
+    for name, (m, c) in parts.items():
+        text, count = re.subn(f'<link name="{name}"\\s*/>', inertial(m, c).format(name), text)
+        assert count == 1
+    path = tmp_path / "katana_inertial.urdf"
+    path.write_text(text)
+    sim = build_model(str(path))
+    m = sim.model
+    moving = sum(mass for mass, _ in parts.values())
+    assert np.sum(m.body_mass) == pytest.approx(moving, rel=1e-12)
+    data = mujoco.MjData(m)
+    for q in sim.robot.random_configurations(3, 5):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_comPos(m, data)
+
+        def world(link):
+            b = m.body(link).id
+            return data.xpos[b] + data.xmat[b].reshape(3, 3) @ np.array(parts[link][1])
+
+        for i in range(1, 5):
+            np.testing.assert_allclose(data.xipos[m.body(f"katana_link{i}").id],
+                                       world(f"katana_link{i}"), atol=1e-12)
+        m5, mf = parts["katana_link5"][0], parts["katana_flange"][0]
+        lumped = (m5 * world("katana_link5") + mf * world("katana_flange")) / (m5 + mf)
+        np.testing.assert_allclose(data.xipos[m.body("katana_link5").id], lumped, atol=1e-12)
+    bare = tmp_path / "bare.urdf"
+    bare.write_text((ROBOTS_DIR / "katana.urdf").read_text().replace('<robot name="katana"',
+                                                                       '<robot name="bare"'))
+    with pytest.raises(ValueError, match="has no <inertial> elements"):
+        build_model(str(bare))
