@@ -6,6 +6,7 @@
 name: execution_robustness
 experiment: robustness
 robot: katana
+mask: position+axis
 demo: {shape: Sshape, index: 0, samples: 200, size: 0.12, center: [0.22, 0.0], board_z: -0.12}
 duration: 4.0
 robustness:
@@ -21,4 +22,4 @@ robustness:
   push_length: [0.1, 0.3]
   push_force: [2.0, 10.0]
 render: false
-out_dir: results/execution_robustness
+output: {dir: results/execution_robustness}

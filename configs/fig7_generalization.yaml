@@ -4,6 +4,7 @@
 name: fig7_generalization
 experiment: generalization
 robot: katana
+mask: position+axis
 demo: {shape: Sshape, index: 0, samples: 200, size: 0.12, center: [0.22, 0.0], board_z: -0.12}
 duration: 4.0
 queries:
@@ -12,4 +13,4 @@ queries:
   - {name: shifted, start: [0.01, -0.01], goal: [-0.01, 0.02]}
   - {name: shorter, start: [-0.02, 0.0], goal: [0.02, 0.01]}
 render: true
-out_dir: results/fig7_generalization
+output: {dir: results/fig7_generalization}

@@ -5,6 +5,7 @@
 name: fig8a_obstacle
 experiment: obstacle
 robot: katana
+mask: position+axis
 demo: {shape: Sshape, index: 0, samples: 200, size: 0.12, center: [0.22, 0.0], board_z: -0.12}
 duration: 4.0
 queries:
@@ -13,4 +14,4 @@ obstacles:
   - {at: 0.3, offset: [0.003, 0.0], radius: 0.010}
   - {at: 0.6, offset: [0.0, 0.003], radius: 0.010, appears: 1.5}
 render: true
-out_dir: results/fig8a_obstacle
+output: {dir: results/fig8a_obstacle}

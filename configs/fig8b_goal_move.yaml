@@ -5,6 +5,7 @@
 name: fig8b_goal_move
 experiment: goal_move
 robot: katana
+mask: position+axis
 demo: {shape: Sshape, index: 0, samples: 200, size: 0.12, center: [0.22, 0.0], board_z: -0.12}
 duration: 4.0
 queries:
@@ -13,4 +14,4 @@ goal_moves:
   - {t: 2.0, shift: [0.02, 0.02]}
 retime: [smooth, paper]
 render: true
-out_dir: results/fig8b_goal_move
+output: {dir: results/fig8b_goal_move}

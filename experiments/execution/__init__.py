@@ -64,47 +64,66 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
 
     Args:
         config_path: a YAML file (see the module docstring).
-        out_dir: output folder; ``None`` uses the config's ``out_dir`` (default
+        out_dir: output folder; ``None`` uses the config's ``output.dir`` (default
             ``results/<name>``).
         progress: as for :class:`mtm_jax.tools.progress.Progress` (``"off"`` for none).
 
     Raises:
         ConfigError: an invalid configuration (file, key path, expectation).
+        ValueError: the arm cannot reach the demo or a query's start, goal or moved goal (one
+            line naming the config key).
         StoreError: the folder holds another configuration's results, or cannot be written.
     """
+    import kinematics
+
     t0 = time.perf_counter()
     cfg = load_config(config_path)
-    out = Path(out_dir if out_dir is not None else cfg.output)
-    store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
-                                     config_file=config_path, sources=_sources())
-    demo = letter_on_board(cfg.demo)
-    sims = []
-
-    def sim():
-        if not sims:
-            from mtm_jax.execution import build_model
-
-            sims.append(build_model(cfg.robot))
-        return sims[0]
-
-    report.log(f"{cfg.name}: {cfg.experiment} on a simulated {cfg.robot}, demo {cfg.demo.shape} "
-               f"(T = {cfg.demo.samples}), {cfg.duration} s")
-    if cfg.experiment == "robustness":
-        names, records, extra, computed, parts = _robustness(cfg, store, numbers, demo, sim,
-                                                             progress)
+    out = Path(out_dir if out_dir is not None else cfg.out_dir)
+    if cfg.experiment == "kinesthetic":
+        store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
+                                         config_file=config_path, sources=_sources())
+        report.log(f"{cfg.name}: {cfg.kinesthetic.count} kinesthetic demos on "
+                   f"{', '.join(a.robot for a in cfg.arms)}, modes "
+                   f"{', '.join(cfg.kinesthetic.modes)}, {cfg.duration} s")
+        names, records, extra, computed, parts = _kinesthetic(cfg, store, numbers, progress)
     else:
-        names, records, arrays, computed, parts = _figure_runs(cfg, store, numbers, demo, sim,
-                                                               progress)
-        extra = _figures(cfg, store, names, records, arrays, demo, sim)
+        demo = letter_on_board(cfg.demo)
+        # What the arm cannot reach is a one-line error naming the config key, before the
+        # results folder is made (a failed run leaves nothing behind).
+        _compute.check_scenario(cfg, kinematics.load_robot(cfg.robot), demo)
+        store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
+                                         config_file=config_path, sources=_sources())
+        sims = []
+
+        def sim():
+            if not sims:
+                from mtm_jax.execution import build_model
+
+                sims.append(build_model(cfg.robot, bandwidth=cfg.bandwidth))
+            return sims[0]
+
+        report.log(f"{cfg.name}: {cfg.experiment} on a simulated {cfg.robot}, demo "
+                   f"{cfg.demo.shape} (T = {cfg.demo.samples}), {cfg.duration} s")
+        if cfg.experiment == "robustness":
+            names, records, extra, computed, parts = _robustness(cfg, store, numbers, demo,
+                                                                 sim, progress)
+        else:
+            names, records, arrays, computed, parts = _figure_runs(cfg, store, numbers, demo,
+                                                                   sim, progress)
+            extra = _figures(cfg, store, names, records, arrays, demo, sim)
     rows = [_compute.row(n, r) for n, r in zip(names, records)]
-    for r in rows[:len(rows) if cfg.experiment != "robustness" else 0]:
-        report.log(f"  {r['run']}: {r['status']}, goal error {r['goal_error_mm']:.4f} mm, max "
-                   f"tracking error {r['max_tracking_error_mm']:.3f} mm")
+    for r in rows[:len(rows) if cfg.experiment not in ("robustness", "kinesthetic") else 0]:
+        report.log(f"  {r['run']}: {r['status']}, goal error {r['goal_error_mm']:.3g} mm, max "
+                   f"tracking error {r['max_tracking_error_mm']:.3g} mm")
     columns = list(dict.fromkeys(k for r in rows for k in r))
     report.write_table(store.path("results"), {k: [r.get(k) for r in rows] for k in columns},
                        "csv")
     if cfg.experiment == "robustness":
         extra["outcomes"] = robustness_outcomes(rows)
+    if cfg.experiment == "kinesthetic":
+        extra["table"] = _compute.kinesthetic_table(rows)
+        for line in _compute.kinesthetic_lines(extra["table"]):
+            report.log(line)
     seconds = time.perf_counter() - t0
     summary = {"name": cfg.name, "experiment": cfg.experiment,
                "config": cfg.model_dump(mode="json"), "config_file": str(config_path),
@@ -143,21 +162,50 @@ def _figure_runs(cfg, store, numbers, demo, sim, progress):
 
 
 def _figures(cfg, store, names, records, arrays, demo, sim) -> dict:
-    from kinematics import poses_to_task
-
-    demo_x = poses_to_task(demo)[0]
     files, note = [], None
     report.log(f"{cfg.name}: writing the figures of {len(names)} runs")
     for name, rec in zip(names, records):
-        files += _plots.figures(store.root, name, arrays[name], rec, demo_x)
+        files += _plots.figures(store.root, name, arrays[name], rec, demo[:, :3, 3])
         if cfg.render and note is None:
-            note = _plots.render(store.path(f"{name}_render.png"), sim(), arrays[name])
+            note = _plots.render(store.path(f"{name}_render.png"), sim(), arrays[name],
+                                 cfg.demo)
             if note is None:
                 files.append(f"{name}_render.png")
             else:
                 report.log(f"  render skipped: {note}")  # a failed GL context is not retried
     return {"figures": files, "render": "skipped: " + note if note else
             ("off" if not cfg.render else "rendered")}
+
+
+def _kinesthetic(cfg, store, numbers, progress):
+    """Every (arm, mode) over the same demos of that arm, in parts of ``chunk`` executions."""
+    from mtm_jax.execution import build_model
+
+    spec, size = cfg.kinesthetic, cfg.kinesthetic.chunk
+    names, records, computed, parts = [], [], 0, 0
+    total = len(cfg.arms) * len(spec.modes) * spec.count
+    with Progress(total, cfg.name, "execution", mode=progress) as bar:
+        for a, arm in enumerate(cfg.arms):
+            sim = build_model(arm.robot, bandwidth=arm.bandwidth)
+            items = _compute.kinesthetic_draws(spec, sim.robot, a)
+            for mode in spec.modes:
+                for first in range(0, spec.count, size):
+                    count = min(size, spec.count - first)
+                    part = f"parts/kinesthetic_{a}_{mode}_{first:05d}.{cfg.digest()}.json"
+                    meta = {"arm": a, "mode": mode, "first": first, "count": count}
+                    if _check(store, part, numbers, meta):
+                        chunk = json.loads(store.path(part).read_text())
+                    else:
+                        chunk = _compute.compute_kinesthetic_chunk(
+                            cfg, sim, arm, mode, items[first:first + count], first)
+                        store.save(part, json_bytes(chunk), numbers=numbers, meta=meta)
+                        computed += 1
+                    records += chunk
+                    names += [f"{Path(arm.robot).stem}_{mode}_{first + i:03d}"
+                              for i in range(count)]
+                    parts += 1
+                    bar.update(count)
+    return names, records, {}, computed, parts
 
 
 def _robustness(cfg, store, numbers, demo, sim, progress):

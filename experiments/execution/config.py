@@ -69,6 +69,37 @@ def _lasa_shape(v, handler):
 
 LasaShape = Annotated[str, WrapValidator(_lasa_shape), WithJsonSchema({"type": "string"})]
 
+
+def shipped_robots() -> tuple[str, ...]:
+    """The robots shipped in ``kinematics/robots/`` (read without importing kinematics, which
+    imports JAX: a config is checked before anything heavy is imported)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("kinematics")
+    folder = Path(list(spec.submodule_search_locations)[0]) / "robots"
+    return tuple(sorted(p.stem for p in folder.glob("*.urdf")))
+
+
+def _robot(v, handler):
+    from pathlib import Path
+
+    shipped = shipped_robots()
+    if isinstance(v, str) and (v in shipped or (v.endswith(".urdf")
+                                                 and Path(v).expanduser().is_file())):
+        return v
+    if isinstance(v, str) and v.endswith(".urdf"):
+        raise fail(f"no such URDF file: {show(v)}")
+    raise fail(f"expected a shipped robot ({', '.join(shipped)}) or the path of a .urdf file, "
+               f"got {show(v)}")
+
+
+RobotName = Annotated[str, WrapValidator(_robot), Field(description=(
+    "the simulated arm: a shipped robot (katana, ur5e) or the path of a URDF file (its links "
+    "need <inertial> elements)")), WithJsonSchema({"type": "string"})]
+
+EASE_TIME = 0.1  # s: ExecuteOptions().ease_time (checked by the tests); the duration needs 4x
+
 Vec2 = _vector(2, "m, in the board plane (x, y)")
 
 
@@ -129,29 +160,66 @@ class RobustnessSpec(Model):
                                  "does not change the results") = 20
 
 
-class _Common(Model):
+class Output(Model):
+    """Where the results go (``--out`` overrides)."""
+
+    dir: Optional[Str] = None
+
+
+class _Base(Model):
+    """What every execution experiment has: a name, a duration, figures, an output folder."""
+
     name: Str
-    robot: Choice("katana", description="the simulated arm") = "katana"
-    demo: DemoConfig = Field(default_factory=DemoConfig)
-    duration: Float(gt=0.0, description="s: the desired motion time") = 4.0
+    duration: Float(gt=0.0, description="s: the desired motion time, at least 4 x the "
+                                        "reference's ease time (0.4 s)") = 4.0
     render: Bool = True
-    out_dir: Optional[Str] = None
+    output: Output = Field(default_factory=Output)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data):
+        if isinstance(data, dict) and "out_dir" in data:
+            raise fail("renamed: write output: {dir: ...} (the key of every command's "
+                       "config)", "out_dir")
+        return Model._known_keys.__func__(cls, data)
+
+    @model_validator(mode="after")
+    def _duration(self):
+        if self.duration < 4 * EASE_TIME:
+            raise fail(f"expected a duration >= {4 * EASE_TIME:g} s (the reference eases in "
+                       f"and out over {EASE_TIME:g} s at each end), got {self.duration:g}",
+                       "duration")
+        return self
 
     @property
-    def output(self) -> str:
-        """The output folder: ``out_dir``, else ``results/<name>``."""
-        return self.out_dir or f"results/{self.name}"
+    def out_dir(self) -> str:
+        """The output folder: ``output.dir``, else ``results/<name>``."""
+        return self.output.dir or f"results/{self.name}"
 
     def settings(self) -> dict:
         """What changes the results (not the name, the figures, the output folder or how
-        the robustness run is cut into parts)."""
-        out = self.model_dump(mode="json", exclude={"name", "render", "out_dir"})
-        out.get("robustness", {}).pop("chunk", None)
+        the runs are cut into parts)."""
+        out = self.model_dump(mode="json", exclude={"name", "render", "output"})
+        for block in ("robustness", "kinesthetic"):
+            out.get(block, {}).pop("chunk", None)
         return out
 
     def digest(self) -> str:
         """A short hash of :meth:`settings` (names the parts)."""
         return canonical_hash(self.settings())[:16]
+
+
+Mask = Choice("pose", "position+axis", "position", description=(
+    "what the IK tracks (and the goal is checked for): position+axis for the 5-joint Katana "
+    "(marker axis, roll free), pose for a 6-joint arm"))
+Bandwidth = Float(gt=0.0, description="Hz: natural frequency of the PD gains (build_model)")
+
+
+class _Common(_Base):
+    robot: RobotName = "katana"
+    mask: Mask = "position+axis"
+    bandwidth: Bandwidth = 20.0
+    demo: DemoConfig = Field(default_factory=DemoConfig)
 
 
 def _distinct_names(queries) -> None:
@@ -245,9 +313,59 @@ class RobustnessConfig(_Common):
         return self
 
 
-ExecutionConfig = variants("experiment", GeneralizationConfig, ObstacleConfig, GoalMoveConfig,
-                           RobustnessConfig)
+class Arm(Model):
+    """One simulated arm of the kinesthetic experiment."""
 
-__all__ = ["DemoConfig", "ExecutionConfig", "GeneralizationConfig", "GoalMoveConfig",
-           "GoalMoveSpec", "ObstacleConfig", "ObstacleSpec", "Query", "RobustnessConfig",
-           "RobustnessSpec"]
+    robot: RobotName
+    mask: Mask
+    bandwidth: Bandwidth = 20.0
+
+
+MODES = ("task", "task_position", "joint")
+
+
+class KinestheticSpec(Model):
+    """``count`` random kinesthetic-style demos per arm (smooth joint paths from rest to rest
+    within the limits: a travel of ``travel`` rad per joint plus a smooth joint pattern of
+    amplitude ``wiggle``), each reproduced from a start and goal that are the FK of joints
+    within ``end_offset`` rad of the demo's ends, in each mode of ``modes``: ``task`` (task
+    space, least-squares IK: the paper's), ``task_position`` (task space, position-first IK)
+    and ``joint`` (joint space)."""
+
+    count: Int(ge=1) = 100
+    seed: Int(ge=0) = 0
+    samples: Int(ge=8, description="T: samples of each demo") = 200
+    travel: _range(0.0, None, "rad: each joint's travel from the demo's start to its end") = (
+        0.2, 0.8)
+    wiggle: _range(0.0, None, "rad: amplitude of the smooth pattern on the joints") = (
+        0.05, 0.2)
+    end_offset: Float(ge=0.0, description="rad: the query's end joints within this of the "
+                                          "demo's") = 0.05
+    modes: tuple[Choice(*MODES), ...] = MODES
+    chunk: Int(ge=1, description="executions per resumable part (one execute_batch call); "
+                                 "does not change the results") = 25
+
+    @model_validator(mode="after")
+    def _modes(self):
+        if not self.modes or len(set(self.modes)) != len(self.modes):
+            raise fail(f"expected distinct modes among {', '.join(MODES)}, got "
+                       f"{show(list(self.modes))}", "modes")
+        return self
+
+
+class KinestheticConfig(_Base):
+    """Issue #17: kinesthetic demos (joint paths) on each arm, task space (least squares or
+    position first) against joint space."""
+
+    experiment: Literal["kinesthetic"] = "kinesthetic"
+    arms: Annotated[tuple[Arm, ...], Field(min_length=1)] = (
+        Arm(robot="katana", mask="position+axis"), Arm(robot="ur5e", mask="pose"))
+    kinesthetic: KinestheticSpec = Field(default_factory=KinestheticSpec)
+
+
+ExecutionConfig = variants("experiment", GeneralizationConfig, ObstacleConfig, GoalMoveConfig,
+                           RobustnessConfig, KinestheticConfig)
+
+__all__ = ["Arm", "DemoConfig", "ExecutionConfig", "GeneralizationConfig", "GoalMoveConfig",
+           "GoalMoveSpec", "KinestheticConfig", "KinestheticSpec", "ObstacleConfig",
+           "ObstacleSpec", "Query", "RobustnessConfig", "RobustnessSpec"]

@@ -1,7 +1,9 @@
 """The execution experiments' figures, from a run's arrays (:func:`.compute.log_arrays`):
-``<run>_path.png`` (3-D TCP path against plan and demo), ``<run>_joints.png`` (joint
-tracking), ``<run>_speed.png`` (TCP speed with the events marked), and ``<run>_render.png``
-(MuJoCo's offscreen renderer, where it works)."""
+``<run>_path.png`` (the TCP path against plan and demo: a 2-D view of the board for planar
+writing, a 3-D view otherwise; start, goal and any goal before a move marked),
+``<run>_joints.png`` (joint tracking), ``<run>_speed.png`` (TCP speed with the events
+marked), and ``<run>_render.png`` (MuJoCo's offscreen renderer with the board and a light,
+where it works: ``MUJOCO_GL=egl`` or ``osmesa`` without a display)."""
 
 from __future__ import annotations
 
@@ -13,38 +15,71 @@ import numpy as np
 from mtm_jax.tools.report import pyplot, save_figure
 from mtm_jax.tools.store import write_bytes
 
+_PLANAR = 1e-3  # m: a path whose height varies less than this is drawn in 2-D (x, y)
 
-def figures(folder: Path, name: str, r: dict, rec: dict, demo_x: np.ndarray) -> list[str]:
+
+def length(metres: float) -> str:
+    """A length for a title, in mm with three significant digits (``2.7e-06 mm``, not
+    ``0.0000 mm``)."""
+    return f"{1e3 * metres:.3g} mm"
+
+
+def figures(folder: Path, name: str, r: dict, rec: dict, demo_tcp: np.ndarray) -> list[str]:
     """The three plots of run ``name`` into ``folder``; returns their file names.
 
     Args:
-        r: the run's arrays; rec: its record (metrics, events); demo_x: ``(T, 6)`` the demo
-            in task space.
+        r: the run's arrays; rec: its record (metrics, events); demo_tcp: ``(T, 3)`` the
+            demo's TCP positions (m).
     """
     plt = pyplot()
     m = rec["metrics"]
     files = []
+    plan0, plan = r["tcp_plan_initial"], r["tcp_plan"]
+    pts = np.concatenate([r["tcp"], plan, demo_tcp])
+    planar = np.ptp(pts[:, 2]) < _PLANAR
     fig = plt.figure(figsize=(6.4, 5.2))
-    ax = fig.add_subplot(projection="3d")
-    ax.plot(*demo_x[:, :3].T, color="0.6", lw=1, label="demo")
-    ax.plot(*r["plan_initial"][:, :3].T, "b--", lw=1, label="plan (initial)")
-    if np.any(r["plan"] != r["plan_initial"]):
-        ax.plot(*r["plan"][:, :3].T, "g--", lw=1, label="plan (as executed)")
-    ax.plot(*r["tcp"].T, "r", lw=1.5, label="TCP (simulated)")
+    ax = fig.add_subplot() if planar else fig.add_subplot(projection="3d")
+    cols = slice(0, 2) if planar else slice(0, 3)
+
+    def line(p, *args, **kw):
+        ax.plot(*p[:, cols].T, *args, **kw)
+
+    # The TCP trace is wide and light, the plans thin and dark on top of it: where the arm
+    # follows the plan to the micrometre, both stay visible.
+    line(demo_tcp, color="0.65", lw=1, label="demo", zorder=1)
+    line(r["tcp"], color="tab:red", lw=4, alpha=0.35, label="TCP (simulated)", zorder=2)
+    line(plan0, "--", color="tab:blue", lw=1, label="plan (initial)", zorder=3)
+    moved = np.any(plan != plan0)
+    if moved:
+        line(plan, "-", color="tab:green", lw=1, label="plan (as executed)", zorder=4)
+    marks = [(plan0[0], "o", "k", "start"), (r["goal"], "*", "tab:green" if moved else "k",
+                                              "goal" if not moved else "goal (moved)")]
+    if np.linalg.norm(r["goal"] - r["goal_initial"]) > 1e-9:
+        marks.append((r["goal_initial"], "X", "tab:blue", "goal (before the move)"))
+    for p, marker, colour, label in marks:
+        ax.plot(*p[cols][:, None], marker, color=colour, ms=9, label=label, zorder=5,
+                linestyle="none")
     if "centers" in r:
         th = np.linspace(0, 2 * np.pi, 60)
         for c, rad in zip(r["centers"], r["radii"]):
-            ax.plot(c[0] + rad * np.cos(th), c[1] + rad * np.sin(th),
-                    np.full_like(th, r["plan"][0, 2]), "k", lw=1)
-    pts = np.concatenate([r["tcp"], r["plan"][:, :3], demo_x[:, :3]])
+            circle = np.stack([c[0] + rad * np.cos(th), c[1] + rad * np.sin(th),
+                               np.full_like(th, plan[0, 2])], axis=1)
+            line(circle, "k", lw=1)
     mid, half = (pts.max(0) + pts.min(0)) / 2, np.max(np.ptp(pts, axis=0)) / 2 + 0.005
     ax.set_xlim(mid[0] - half, mid[0] + half)  # equal scales: a flat letter looks flat
     ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ax.set_title(f"{name}: goal error {1e3 * m['goal_error']:.4f} mm")
+    if planar:
+        ax.set_aspect("equal")
+        ax.set_title(f"{name} (board at z = {pts[0, 2]:.3g} m): goal error "
+                     f"{length(m['goal_error'])}, path deviation "
+                     f"{length(m['path_deviation'])}", fontsize=9)
+    else:
+        ax.set_zlim(mid[2] - half, mid[2] + half)
+        ax.set_zlabel("z [m]")
+        ax.set_title(f"{name}: goal error {length(m['goal_error'])}, path deviation "
+                     f"{length(m['path_deviation'])}", fontsize=9)
     ax.legend(fontsize=7)
     files.append(save_figure(fig, folder / f"{name}_path.png", dpi=120, tight=True).name)
 
@@ -57,7 +92,7 @@ def figures(folder: Path, name: str, r: dict, rec: dict, demo_x: np.ndarray) -> 
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(f"{name}: joint tracking (max TCP error "
-                      f"{1e3 * m['max_tracking_error']:.3f} mm)")
+                      f"{length(m['max_tracking_error'])})")
     files.append(save_figure(fig, folder / f"{name}_joints.png", dpi=120, tight=True).name)
 
     fig, ax = plt.subplots(figsize=(7, 3))
@@ -74,9 +109,11 @@ def figures(folder: Path, name: str, r: dict, rec: dict, demo_x: np.ndarray) -> 
     return files
 
 
-def render(path: Path, sim, r: dict) -> str | None:
-    """A frame at the end of the motion with the TCP trace drawn in, written to ``path``;
-    None if written, else why not (offscreen rendering does not work here)."""
+def render(path: Path, sim, r: dict, board=None) -> str | None:
+    """A frame at the end of the motion, with the board (``board``: the demo config's
+    ``center``, ``size`` and ``board_z``; None: no board), a key light and the TCP trace drawn
+    in, written to ``path``; None if written, else why not (offscreen rendering does not work
+    here)."""
     import mujoco
 
     try:
@@ -87,17 +124,32 @@ def render(path: Path, sim, r: dict) -> str | None:
     data = mujoco.MjData(sim.model)
     data.qpos[:] = r["q"][-1]
     mujoco.mj_forward(sim.model, data)
+    tcp = np.asarray(r["tcp"])
+    lo, hi = tcp.min(0), tcp.max(0)
+    reach = float(np.max(np.linalg.norm(tcp, axis=1)))
     camera = mujoco.MjvCamera()
-    camera.lookat[:] = [0.15, 0.0, 0.0]
-    camera.distance, camera.azimuth, camera.elevation = 0.85, 225.0, -30.0
+    camera.lookat[:] = (lo + hi) / 2 * 0.6
+    camera.distance, camera.azimuth, camera.elevation = 2.6 * max(reach, 0.2), 225.0, -30.0
     renderer.update_scene(data, camera)
-    for p in r["tcp"][::40]:
-        scene = renderer.scene
+    scene = renderer.scene
+
+    def add(kind, size, pos, rgba, mat=np.eye(3)):
         if scene.ngeom >= scene.maxgeom:
-            break
-        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE,
-                            [0.003, 0, 0], p, np.eye(3).ravel(), [1, 0, 0, 1])
+            return
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], kind, np.asarray(size, dtype=float),
+                            np.asarray(pos, dtype=float), mat.ravel(),
+                            np.asarray(rgba, dtype=np.float32))
         scene.ngeom += 1
+
+    if board is not None:
+        half = 0.75 * board.size + 0.03
+        add(mujoco.mjtGeom.mjGEOM_BOX, [half, half, 0.004],
+            [board.center[0], board.center[1], board.board_z - 0.0045], [0.85, 0.8, 0.7, 1.0])
+    for p in tcp[::20]:
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.002, 0, 0], p, [0.8, 0.1, 0.1, 1.0])
+    for k in range(scene.nlight):  # the model's own light, brighter for the render
+        scene.lights[k].diffuse[:] = 0.9
+        scene.lights[k].specular[:] = 0.3
     image = renderer.render()
     renderer.close()
     buf = io.BytesIO()
@@ -106,4 +158,4 @@ def render(path: Path, sim, r: dict) -> str | None:
     return None
 
 
-__all__ = ["figures", "render"]
+__all__ = ["figures", "length", "render"]

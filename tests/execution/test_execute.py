@@ -466,3 +466,80 @@ def test_errors_of_one_execution_name_its_own_arguments(katana_sim, letter, ends
     with pytest.raises(ValueError, match=match) as info:
         execute(katana_sim, **args)
     assert absent == "" or absent not in str(info.value)
+
+
+@pytest.fixture(scope="module")
+def kinesthetic(katana_sim):
+    """Issue #17's case: a demo recorded kinesthetically (the FK of a smooth Katana joint
+    path; its tool axis leaves the arm's vertical plane), start and goal the FK of joints
+    within 0.05 rad of the demo's ends."""
+    robot = katana_sim.robot
+    s = np.linspace(0, 1, 100)[:, None]
+    qa, qb = np.array([-0.4, 1.3, -1.2, -1.6, 0.3]), np.array([0.5, 0.9, -0.7, -1.0, 1.0])
+    q = qa + s * (qb - qa) + 0.12 * np.sin(2 * np.pi * s) * np.array([1.0, 0.5, -0.6, 0.8, 0.4])
+    rng = np.random.default_rng(0)
+    qs, qg = q[0] + rng.uniform(-0.05, 0.05, 5), q[-1] + rng.uniform(-0.05, 0.05, 5)
+    return q, robot.fk(q), robot.fk(qs), robot.fk(qg), qs, qg
+
+
+def test_kinesthetic_demo_in_joint_space(katana_sim, kinesthetic):
+    """Issue #17 bar, joint space: SUCCESS, no IK along the way, goal error < 0.1 mm, TCP
+    tracking < 0.5 mm, the joints inside their limits (the plan inside them less the margin
+    by construction), a C2 reference."""
+    q, _, start, goal, qs, qg = kinesthetic
+    robot = katana_sim.robot
+    log = execute(katana_sim, q, start, goal, DURATION, space="joint")
+    m = log.metrics
+    assert log.status == Status.SUCCESS and log.space == "joint" and np.all(log.ik_success)
+    assert m["goal_error"] < 1e-4 and m["max_tracking_error"] < 5e-4
+    margin = ExecuteOptions().joint_margin
+    assert np.all(log.joints_plan >= robot.lower + margin - 1e-12)
+    assert np.all(log.joints_plan <= robot.upper - margin + 1e-12)
+    assert np.all((log.q > robot.lower) & (log.q < robot.upper)) and m["joint_limit_steps"] == 0
+    # The goal is the IK of the goal pose nearest the demo's end joints: within 0.05 rad.
+    assert np.max(np.abs(log.joints_plan[-1] - q[-1])) < 0.1
+    np.testing.assert_allclose(log.tcp_plan, robot.fk(log.joints_plan)[:, :3, 3], atol=1e-12)
+    steps = np.max(np.abs(np.diff(log.qd_ref, axis=0)), axis=1)
+    assert np.max(steps) < 0.05 * np.max(np.abs(log.qd_ref))  # no velocity jump
+    # Joints given directly: the same plan.
+    same = execute(katana_sim, q, qs, qg, DURATION, space="joint")
+    assert same.status == Status.SUCCESS and same.metrics["goal_error"] < 1e-4
+    with pytest.raises(ValueError, match="obstacles are task-space spheres"):
+        execute(katana_sim, q, qs, qg, DURATION, space="joint",
+                obstacles=mtm_jax.Spheres(np.zeros((1, 3)), np.array([0.01])))
+    with pytest.raises(ValueError, match=r"demo: expected joint configurations \(T, 5\)"):
+        execute(katana_sim, robot.fk(q), qs, qg, DURATION, space="joint")
+
+
+def test_kinesthetic_demo_in_task_space_position_first(katana_sim, kinesthetic):
+    """Issue #17 bar, task space: the least-squares IK loses the position plan (IK failures,
+    the case before the fix); position first follows it within 0.1 mm, reports the tool-axis
+    error per sample, and fails only a tolerance the user asked for."""
+    _, demo, start, goal, _, _ = kinesthetic
+    robot = katana_sim.robot
+    plain = execute(katana_sim, demo, start, goal, DURATION)
+    assert plain.status == Status.IK_NOT_CONVERGED and plain.metrics["ik_failures"] > 50
+    log = execute(katana_sim, demo, start, goal, DURATION, priority="position")
+    m = log.metrics
+    assert log.status == Status.SUCCESS and np.all(log.ik_success)
+    assert m["path_deviation"] < 1e-4 and m["goal_error"] < 1e-4
+    kinematic = np.linalg.norm(robot.fk(log.joints_plan)[:, :3, 3] - log.tcp_plan, axis=1)
+    assert np.max(kinematic) < 2e-6
+    # The tool-axis error per sample, against the plan's axis (an independent computation).
+    from kinematics import task_to_poses
+
+    axis = task_to_poses(log.plan, poses_to_task_reference(demo))[:, :3, 2]
+    reached = robot.fk(log.joints_plan)[:, :3, 2]
+    angle = np.arctan2(np.linalg.norm(np.cross(axis, reached), axis=1),
+                       np.sum(axis * reached, axis=1))
+    np.testing.assert_allclose(log.ik_rotation_error, angle, atol=1e-7)
+    assert m["max_ik_rotation_error"] > 1e-3 and m["ik_rotation_misses"] > 0
+    strict = execute(katana_sim, demo, start, goal, DURATION, priority="position",
+                     options=ExecuteOptions(path_rotation_tolerance=1e-3))
+    assert strict.status == Status.ORIENTATION_NOT_MET
+
+
+def poses_to_task_reference(poses):
+    from kinematics import poses_to_task
+
+    return poses_to_task(poses)[1]

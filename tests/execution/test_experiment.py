@@ -17,7 +17,7 @@ def test_import_mtm_jax_does_not_import_mujoco():
 
 
 @pytest.mark.parametrize("name", ["fig7_generalization", "fig8a_obstacle", "fig8b_goal_move",
-                                  "execution_robustness"])
+                                  "execution_robustness", "fig7_ur5e", "kinesthetic"])
 def test_shipped_configs_load(name):
     cfg = load_config(f"configs/{name}.yaml")
     assert cfg.name == name
@@ -32,12 +32,59 @@ def test_shipped_configs_load(name):
      r"robustness\.hold_length\[1\]: expected a length <= 0.95 \* duration = 0.95 s"),
     ("name: x\nexperiment: robustness\nrobustness: {push_length: [0.0, 0.3]}\n",
      r"robustness\.push_length\[0\]: expected a length > 0 s"),
+    ("name: x\nexperiment: generalization\nout_dir: r\n", r"out_dir: renamed: write output: "
+     r"\{dir: \.\.\.\}"),
+    ("name: x\nexperiment: generalization\nduration: 0.3\n", r"duration: expected a duration "
+     r">= 0.4 s"),
+    ("name: x\nexperiment: generalization\nrobot: panda\n", r"robot: expected a shipped robot "
+     r"\(katana, ur5e\) or the path of a \.urdf file"),
+    ("name: x\nexperiment: generalization\nrobot: nowhere/arm.urdf\n", r"robot: no such URDF "
+     r"file"),
 ])
 def test_bad_configs_name_the_key(tmp_path, text, match):
     path = tmp_path / "c.yaml"
     path.write_text(text)
     with pytest.raises(ConfigError, match=match):
         load_config(path)
+
+
+def test_the_config_ease_time_is_the_executors():
+    pytest.importorskip("mujoco")
+    from experiments.execution.config import EASE_TIME
+    from mtm_jax.execution import ExecuteOptions
+
+    assert EASE_TIME == ExecuteOptions().ease_time
+
+
+def test_a_robot_given_by_its_urdf_path(tmp_path):
+    from kinematics import ROBOTS_DIR
+
+    path = tmp_path / "c.yaml"
+    path.write_text(f"name: x\nexperiment: generalization\nrobot: {ROBOTS_DIR / 'ur5e.urdf'}\n"
+                    "output: {dir: somewhere}\n")
+    cfg = load_config(path)
+    assert cfg.robot.endswith("ur5e.urdf") and cfg.out_dir == "somewhere"
+
+
+@pytest.mark.parametrize("change, match", [
+    ("demo: {size: 3.0}", r"^demo: the katana cannot reach the letter \(demo.size 3 m"),
+    ("demo: {board_z: 2.0}", r"^demo: the katana cannot reach the letter .*demo.board_z 2 m"),
+    ("queries: [{name: far, start: [1.0, 0.0]}]",
+     r"^queries\[0\]\.start \(offset \[1.0, 0.0\] m of query 'far'\): the katana cannot "
+     r"reach"),
+])
+def test_what_the_arm_cannot_reach_is_one_line_naming_the_key(tmp_path, change, match):
+    """Issue #19 item 2: a ValueError of one line naming the config key, before the results
+    folder is made (so a failed run leaves nothing behind)."""
+    pytest.importorskip("mujoco")
+    from experiments.execution import run
+
+    cfg = _write(tmp_path / "c.yaml", f"name: x\nexperiment: generalization\n{change}\n"
+                                      "render: false\n")
+    with pytest.raises(ValueError, match=match) as info:
+        run(str(cfg), str(tmp_path / "o"), progress="off")
+    assert "\n" not in str(info.value)
+    assert not (tmp_path / "o").exists()
 
 
 def test_letter_lies_on_the_board_with_the_marker_down():
@@ -145,3 +192,61 @@ def test_python_m_is_the_cli(tmp_path):
     assert out.returncode == 2
     assert "mtm execute: error:" in out.stderr and "experiment: expected one of" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_kinesthetic_demos_are_smooth_rest_to_rest_paths_within_the_limits():
+    import kinematics
+    from experiments.execution.compute import kinesthetic_draws
+    from experiments.execution.config import KinestheticSpec
+
+    robot = kinematics.load_robot("ur5e")
+    spec = KinestheticSpec(count=5, samples=200, seed=3)
+    items = kinesthetic_draws(spec, robot, 1)
+    assert len(items) == 5
+    for q, qs, qg in items:
+        assert q.shape == (200, 6)
+        assert np.all((q > robot.lower + 0.1) & (q < robot.upper - 0.1))
+        v = np.diff(q, axis=0)
+        assert np.max(np.abs(v[[0, -1]])) < 0.05 * np.max(np.abs(v))  # at rest at both ends
+        assert np.max(np.abs(qs - q[0])) <= spec.end_offset
+        assert np.max(np.abs(qg - q[-1])) <= spec.end_offset
+    again = kinesthetic_draws(spec, robot, 1)
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(items, again))
+
+
+def test_pattern_distance_is_a_normalized_frechet():
+    """0 for a similarity image of the demo (moved, turned, scaled to the new ends); the
+    Frechet distance of the normalized paths otherwise (scipy-free hand case: a bump)."""
+    from experiments.execution.compute import _pattern_distance
+
+    t = np.linspace(0, 1, 60)
+    demo = np.stack([t, 0.1 * np.sin(np.pi * t), np.zeros_like(t)], axis=1)
+    c, s = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    image = 0.3 * demo @ R.T + [0.2, -0.1, 0.05]
+    assert _pattern_distance(image, demo, image[0], image[-1]) < 1e-9
+    flat = demo.copy()
+    flat[:, 1] = 0.0
+    assert _pattern_distance(flat, demo, flat[0], flat[-1]) == pytest.approx(0.1, abs=1e-3)
+
+
+def test_a_tiny_kinesthetic_run(tmp_path):
+    pytest.importorskip("mujoco")
+    import json
+
+    from experiments.execution import run
+
+    cfg = _write(tmp_path / "k.yaml", """name: tiny_kinesthetic
+experiment: kinesthetic
+arms: [{robot: katana, mask: position+axis}]
+duration: 1.0
+kinesthetic: {count: 2, samples: 24, modes: [joint, task_position], chunk: 1}
+render: false
+""")
+    out = run(str(cfg), str(tmp_path / "o"), progress="off")
+    summary = json.loads((out / "summary.json").read_text())
+    assert [(t["mode"], t["executions"]) for t in summary["table"]] == [("joint", 2),
+                                                                       ("task_position", 2)]
+    joint = summary["table"][0]
+    assert joint["with_ik_failures"] == 0 and joint["limit_margin_min"] > 0
+    assert summary["parts_computed"] == 4
