@@ -35,7 +35,7 @@ def figures(folder: Path, name: str, r: dict, rec: dict, demo_tcp: np.ndarray) -
     m = rec["metrics"]
     files = []
     plan0, plan = r["tcp_plan_initial"], r["tcp_plan"]
-    pts = np.concatenate([r["tcp"], plan, demo_tcp])
+    pts = np.concatenate([r["tcp"], plan, plan0, demo_tcp, r["goal_initial"][None]])
     planar = np.ptp(pts[:, 2]) < _PLANAR
     fig = plt.figure(figsize=(6.4, 5.2))
     ax = fig.add_subplot() if planar else fig.add_subplot(projection="3d")
@@ -80,7 +80,7 @@ def figures(folder: Path, name: str, r: dict, rec: dict, demo_tcp: np.ndarray) -
         ax.set_zlabel("z [m]")
         ax.set_title(f"{name}: goal error {length(m['goal_error'])}, path deviation "
                      f"{length(m['path_deviation'])}", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="best", framealpha=0.8)
     files.append(save_figure(fig, folder / f"{name}_path.png", dpi=120, tight=True).name)
 
     q, q_ref, t = r["q"], r["q_ref"], r["t"]
@@ -145,6 +145,9 @@ def render(path: Path, sim, r: dict, board=None) -> str | None:
         half = 0.75 * board.size + 0.03
         add(mujoco.mjtGeom.mjGEOM_BOX, [half, half, 0.004],
             [board.center[0], board.center[1], board.board_z - 0.0045], [0.85, 0.8, 0.7, 1.0])
+        if board.board_z < 0:  # the arm's base above the board: a pedestal down to it
+            add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.04, -board.board_z / 2, 0],
+                [0.0, 0.0, board.board_z / 2], [0.35, 0.35, 0.4, 1.0])
     for p in tcp[::20]:
         add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.002, 0, 0], p, [0.8, 0.1, 0.1, 1.0])
     for k in range(scene.nlight):  # the model's own light, brighter for the render

@@ -147,6 +147,8 @@ class _Batch:
         self.contacts = Contacts(b)
         self.error = np.zeros(b)  # TCP tracking error (m) at the last boundary
         self.arm_phase = np.zeros(b)  # phase of the plan's point nearest the actual TCP
+        self.pinned = np.full(b, np.inf)  # during a hold: the phase at its start
+        self.pins = np.zeros(b, dtype=np.int64)  # active phase-pinning contacts
         self.sample = np.zeros(b)  # sigma: the phase in plan samples (phase.warp)
         self.last_qd_ref = np.zeros((b, j))  # reference velocity at the current time
         self.next_event = np.zeros(b, dtype=np.int64)  # index into the query's events
@@ -206,6 +208,12 @@ class _Batch:
                 base["note"] = due.event.end(self.contacts, i)
             else:
                 base["note"] = due.event.begin(self.contacts, i, self.tcp_of(self.joints_now(i)))
+            if due.event.pins_phase:
+                self.pins[i] += -1 if due.end else 1
+                if self.pins[i] == 0:
+                    self.pinned[i] = np.inf
+                elif not due.end and self.pins[i] == 1:
+                    self.pinned[i] = self.s[i]
             q.applied.append(AppliedEvent(**base))
         nxt = self.next_event[i]
         self.next_step[i] = q.events[nxt].step if nxt < len(q.events) else _NEVER
@@ -477,8 +485,10 @@ class _Batch:
                 r = np.flatnonzero(far)
                 tcp = sensors[r, last[r]][:, sim.sensors["tcp_pos"]]
                 paths = np.stack([self.queries[i].tcp for i in rows[r]])
-                arm = ph.nearest_samples(paths, tcp, sig[r, last[r]], _RETREAT_WINDOW)
-                self.arm_phase[rows[r]] = ph.unwarp(arm, self.T - 1, self.ease[rows[r]])
+                arm = ph.nearest_samples(paths, tcp, sig[r, last[r]], _RETREAT_WINDOW,
+                                         _RETREAT_AHEAD)
+                arm = ph.unwarp(arm, self.T - 1, self.ease[rows[r]])
+                self.arm_phase[rows[r]] = np.minimum(arm, self.pinned[rows[r]])
         self.active[rows] = (self.step[rows] < self.limit[rows]) & ~unstable
         for r in np.flatnonzero(unstable):
             self.queries[rows[r]].unstable_step = int(start[r] + n[r])
@@ -492,6 +502,7 @@ _NEVER = np.iinfo(np.int64).max
 _PHASE_EPS = 1e-9  # samples: the phase is at its end within rounding (nominally it gets there
 # exactly at the duration, a tick)
 _RETREAT_WINDOW = 25  # samples behind the phase searched for the arm's own phase
+_RETREAT_AHEAD = 4  # ... and ahead of it (a retreat that overshot finds the arm again)
 
 
 def _max_time(q: Query, settle: float) -> float:

@@ -163,7 +163,8 @@ class TaskSpace(Space):
                              f"{np.shape(demo)}")
         moves = self._goal_moves(events)
         moved = [(i, j, check_poses(ev.goal, f"{names('events', i)}[{j}] (GoalMove).goal"))
-                 for i, evs in enumerate(moves) for j, ev in enumerate(evs)]
+                 for i, evs in enumerate(events) for j, ev in enumerate(evs)
+                 if isinstance(ev, GoalMove)]
         self._check_reachable(starts, goals, moved, names)
         self._check_obstacles(starts, goals, events, obstacles, names)
 

@@ -130,10 +130,15 @@ class Replan(Event):
 
 
 class Contact(Event):
-    """An event that acts on the TCP from ``t0`` to ``t1``."""
+    """An event that acts on the TCP from ``t0`` to ``t1``.
+
+    ``pins_phase``: while it acts, a phase that stopped retreats no further than to the phase
+    at its start (the arm is held where it was then), not to where the TCP is dragged along
+    the plan by the controller pulling against the hold."""
 
     t0: float
     t1: float
+    pins_phase: ClassVar[bool] = False
 
     @property
     def times(self) -> tuple[float, ...]:
@@ -195,6 +200,7 @@ class Hold(Contact):
     t0: float
     t1: float
     kind: ClassVar[str] = "hold"
+    pins_phase: ClassVar[bool] = True
 
     def begin(self, contacts: Contacts, i: int, tcp: np.ndarray) -> str:
         contacts.holds[i] += 1

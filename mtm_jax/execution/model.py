@@ -178,7 +178,7 @@ def _com_in_link(robot, index: int, inertial: LinkInertial) -> np.ndarray:
 
 def build_model(robot, kp=None, kv=None, timestep: float = 1e-3, gravcomp: float = 1.0,
                 masses=None, *, armature=None, bandwidth: float = 20.0,
-                hold_time_constant: float = 0.01) -> SimRobot:
+                hold_time_constant: float = 0.005) -> SimRobot:
     """A MuJoCo model of ``robot`` for :func:`~mtm_jax.execution.execute`.
 
     Args:

@@ -20,7 +20,8 @@ class ExecuteOptions(NamedTuple):
             simulation time step, rounded to whole steps [0.01].
         phase_stop: slow the phase when the TCP falls behind [True].
         stop_free, stop_scale: m, the phase-stopping law ``g(e)`` of :mod:`.phase`
-            [1e-3, 1e-3].
+            [5e-4, 5e-4]: well above the nominal tracking error (~0.04 mm with the default
+            gains), and small enough that a held arm is released near its reference.
         phase_time_constant: s, the phase filter's time constant [0.05].
         retreat_time: s, time constant with which a stopped phase retreats to the arm's own
             phase (the plan's point nearest the TCP) [0.05].
@@ -46,8 +47,8 @@ class ExecuteOptions(NamedTuple):
     ease_time: float = 0.1
     monitor_period: float = 0.01
     phase_stop: bool = True
-    stop_free: float = 1e-3
-    stop_scale: float = 1e-3
+    stop_free: float = 5e-4
+    stop_scale: float = 5e-4
     phase_time_constant: float = 0.05
     retreat_time: float = 0.05
     reach_tolerance: float = 1e-3

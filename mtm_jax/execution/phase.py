@@ -123,15 +123,17 @@ def unwarp(sigma, last: float, delta):
 
 
 def nearest_samples(paths: np.ndarray, points: np.ndarray, sigma: np.ndarray,
-                    window: int) -> np.ndarray:
+                    window: int, ahead: int = 0) -> np.ndarray:
     """Per row, the sample coordinate of the point of the polyline ``paths[r]`` ``(T, 3)``
     nearest ``points[r]`` ``(3,)``, searched on the segments from ``floor(sigma[r]) - window``
-    to the one containing ``sigma[r]`` (the arm is behind its reference, not ahead of it); at
-    most ``sigma[r]``. ``paths`` ``(R, T, 3)``, ``points`` ``(R, 3)``, ``sigma`` ``(R,)``."""
+    to ``floor(sigma[r]) + ahead`` (the arm is mostly behind its reference; ``ahead`` lets a
+    reference that retreated past the arm find it again); at most ``sigma[r] + ahead``.
+    ``paths`` ``(R, T, 3)``, ``points`` ``(R, 3)``, ``sigma`` ``(R,)``."""
     t = paths.shape[1]
-    hi = np.minimum(np.floor(sigma).astype(np.int64), t - 2)
-    lo = np.maximum(hi - window, 0)
-    seg = lo[:, None] + np.arange(window + 1)[None, :]
+    base = np.floor(sigma).astype(np.int64)
+    hi = np.minimum(base + ahead, t - 2)
+    lo = np.maximum(np.minimum(base, t - 2) - window, 0)
+    seg = lo[:, None] + np.arange(window + ahead + 1)[None, :]
     valid = seg <= hi[:, None]  # segments lo .. hi
     seg = np.minimum(seg, t - 2)
     r = np.arange(paths.shape[0])
@@ -141,7 +143,7 @@ def nearest_samples(paths: np.ndarray, points: np.ndarray, sigma: np.ndarray,
                 / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
     d = np.linalg.norm(points[:, None] - (a + u[..., None] * ab), axis=-1)
     k = np.argmin(np.where(valid, d, np.inf), axis=1)
-    return np.minimum(lo + k + u[r, k], sigma)
+    return np.minimum(lo + k + u[r, k], sigma + ahead)
 
 
 def stop_factor(error, free: float, scale: float) -> np.ndarray:
