@@ -1,5 +1,4 @@
-"""What both adaptation experiments share: the LASA queries, percentiles, figure panels,
-status labels."""
+"""What both adaptation experiments share: the LASA queries, percentiles, figure panels."""
 
 from __future__ import annotations
 
@@ -15,18 +14,14 @@ if TYPE_CHECKING:
 
 def lasa_queries(cfg: AdaptConfig, rng: np.random.Generator):
     """``(demos, dts, starts, goals, shape_index)``: ``count`` queries per shape."""
-    from mtm_jax.data import load_lasa
-
     demos, dts = [], []
     for shape in cfg.data.shapes:
-        data = load_lasa(shape, resample=cfg.data.resample)
+        data = cfg.data.lasa(shape)
         demos.append(data.positions[cfg.data.demo])
         dts.append(data.times[cfg.data.demo, 1] - data.times[cfg.data.demo, 0])
     reps = np.repeat(np.arange(len(cfg.data.shapes)), cfg.queries.count)
     demos = np.stack(demos)[reps]
-    b = len(reps)
-    starts = demos[:, 0] + rng.uniform(-cfg.queries.start_offset, cfg.queries.start_offset, (b, 2))
-    goals = demos[:, -1] + rng.uniform(-cfg.queries.goal_offset, cfg.queries.goal_offset, (b, 2))
+    starts, goals = cfg.queries.draw(rng, demos[:, 0], demos[:, -1])
     return demos, np.asarray(dts)[reps], starts, goals, reps
 
 
@@ -64,11 +59,4 @@ def label_axes(fig, unit: str = "mm") -> None:
             ax.set_ylabel(f"y ({unit})", fontsize=8)
 
 
-def status_label(code: int) -> str:
-    """A short label of an avoidance status code ("ok" for success)."""
-    from mtm_jax.results import Status
-
-    return "ok" if code == Status.SUCCESS else Status(code).short
-
-
-__all__ = ["label_axes", "lasa_queries", "panels", "percentiles", "status_label"]
+__all__ = ["label_axes", "lasa_queries", "panels", "percentiles"]

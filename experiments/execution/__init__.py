@@ -59,13 +59,15 @@ def _sources() -> list[Path]:
     return [Path(_compute.__file__)] + sorted(Path(kinematics.__file__).parent.glob("*.py"))
 
 
-def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
+def run(config_path: str, out_dir: str | None = None, *, force: bool = False,
+        progress=None) -> Path:
     """Run the experiment of ``config_path``; returns the output folder.
 
     Args:
         config_path: a YAML file (see the module docstring).
         out_dir: output folder; ``None`` uses the config's ``output.dir`` (default
             ``results/<name>``).
+        force: replace another configuration's results in the folder.
         progress: as for :class:`mtm_jax.tools.progress.Progress` (``"off"`` for none).
 
     Raises:
@@ -81,7 +83,8 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
     out = Path(out_dir if out_dir is not None else cfg.out_dir)
     if cfg.experiment == "kinesthetic":
         store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
-                                         config_file=config_path, sources=_sources())
+                                         config_file=config_path, sources=_sources(),
+                                         force=force)
         report.log(f"{cfg.name}: {cfg.kinesthetic.count} kinesthetic demos on "
                    f"{', '.join(a.robot for a in cfg.arms)}, modes "
                    f"{', '.join(cfg.kinesthetic.modes)}, {cfg.duration} s")
@@ -92,7 +95,8 @@ def run(config_path: str, out_dir: str | None = None, *, progress=None) -> Path:
         # results folder is made (a failed run leaves nothing behind).
         _compute.check_scenario(cfg, kinematics.load_robot(cfg.robot), demo)
         store, numbers = open_experiment(out, kind="execute", settings=cfg.settings(),
-                                         config_file=config_path, sources=_sources())
+                                         config_file=config_path, sources=_sources(),
+                                         force=force)
         sims = []
 
         def sim():

@@ -42,14 +42,15 @@ def versions(*packages: str) -> dict[str, str]:
     return out
 
 
-def device_info(devices=None) -> dict:
-    """The JAX devices that computed: platform, kind, count, process count."""
+def device_info(devices=None, process_count: int = 1) -> dict:
+    """The JAX devices that computed (those of one process): platform, kind, count, and
+    the number of processes that computed."""
     import jax
 
     devices = list(jax.local_devices() if devices is None else devices)
     d = devices[0]
     return {"platform": d.platform, "kind": d.device_kind, "count": len(devices),
-            "process_count": jax.process_count()}
+            "process_count": process_count}
 
 
 def columns_of(rows: Sequence[dict]) -> dict[str, list]:
@@ -117,18 +118,63 @@ def pyplot():
     return plt
 
 
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
 def save_figure(fig, path: str | Path, *, dpi: int = 110, tight: bool = False) -> Path:
-    """Save ``fig`` as PNG atomically and close it; returns the path."""
+    """Save ``fig`` atomically in the format of ``path``'s suffix (``.png``, ``.pdf`` or
+    ``.svg``; ``dpi`` sets the resolution of a PNG and of the rasterized parts of the
+    others) and close it; returns the path."""
+    fmt = Path(path).suffix.lower().lstrip(".")
     try:
+        if fmt not in FIGURE_FORMATS:
+            raise ValueError(f"path: expected a figure file ending in "
+                             f"{', '.join('.' + f for f in FIGURE_FORMATS)}, got {path}")
         kw = {"bbox_inches": "tight"} if tight else {}
-        return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, **kw))
+        # a fixed date in PDF/SVG metadata: the same figure gives the same bytes
+        meta = {"Creator": "mtm-jax", **({"CreationDate": None} if fmt == "pdf" else
+                                         {"Date": None} if fmt == "svg" else {})}
+        return write_atomic(path, lambda f: fig.savefig(f, format=fmt, dpi=dpi,
+                                                        metadata=meta, **kw))
     finally:
         pyplot().close(fig)
+
+
+def quantity(value: float, unit: str = "", digits: int = 3) -> str:
+    """``value`` with ``digits`` significant digits and its unit (``"1.23e-06 mm"``,
+    ``"0.0421 mm"``), for figures and logs: ``f"{v:.4f}"`` prints small errors as 0."""
+    text = f"{value:.{digits}g}"
+    return f"{text} {unit}" if unit else text
 
 
 def write_summary(path: str | Path, summary: dict) -> Path:
     """``summary.json``: indented JSON, numpy values converted, written atomically."""
     return write_bytes(path, json_bytes(summary))
+
+
+def status_names(codes) -> np.ndarray:
+    """The :class:`mtm_jax.Status` names of status codes (any shape): ``"SUCCESS"``, ...,
+    for the tables' ``status_name`` column (the codes stay in ``status``)."""
+    from mtm_jax.results import Status
+
+    codes = np.asarray(codes)
+    names = np.array([m.name for m in Status], dtype=object)
+    lookup = {int(m): i for i, m in enumerate(Status)}
+    return names[np.vectorize(lookup.__getitem__, otypes=[np.intp])(codes)] if codes.size \
+        else np.empty(codes.shape, object)
+
+
+def status_counts(codes) -> dict[str, int]:
+    """``{status name: count}`` of status codes (any shape), most frequent first."""
+    names, counts = np.unique(status_names(codes).astype(str), return_counts=True)
+    order = np.argsort(-counts, kind="stable")
+    return {str(names[i]): int(counts[i]) for i in order}
+
+
+def status_text(counts: dict[str, int], *, exclude_success: bool = False) -> str:
+    """``{name: count}`` as ``"3 Status.MAX_STEPS, 1 Status.NOT_CERTIFIED"``, for logs."""
+    items = [(k, n) for k, n in counts.items() if not (exclude_success and k == "SUCCESS")]
+    return ", ".join(f"{n} Status.{k}" for k, n in items) or "none"
 
 
 def log(message: str) -> None:
@@ -140,10 +186,15 @@ __all__ = [
     "columns_of",
     "csv_bytes",
     "device_info",
+    "FIGURE_FORMATS",
     "log",
     "pyplot",
+    "quantity",
     "read_csv",
     "save_figure",
+    "status_counts",
+    "status_names",
+    "status_text",
     "versions",
     "write_summary",
     "write_table",

@@ -6,12 +6,14 @@ import sys
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 import mtm_jax
-from mtm_jax.tools import cli
 from mtm_jax.data import lasa_shapes
+from mtm_jax.tools import cli
+from mtm_jax.tools.config import Int, Model
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -126,21 +128,46 @@ def test_cache_dir_default_and_override(monkeypatch, tmp_path):
     assert cli.cache_dir() == tmp_path / "mine"
 
 
+class FakeConfig(Model):
+    """The configuration of the fake experiment below."""
+
+    n: Int(ge=1)
+
+
+def fake_experiment(monkeypatch, tmp_path, run, n=1):
+    """Register ``mtm fake CONFIG`` (module ``fake_experiment`` with ``run``); returns the
+    path of a config with ``n``."""
+    fake = types.ModuleType("fake_experiment")
+    fake.run = run
+    monkeypatch.setitem(sys.modules, "fake_experiment", fake)
+    monkeypatch.setattr(cli, "EXPERIMENTS", tuple(e for e in cli.EXPERIMENTS if e.name != "fake") + (
+        cli.Experiment("fake", "fake_experiment", "a fake", f"{__name__}:FakeConfig"),))
+    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
+    path = tmp_path / "fake.yaml"
+    path.write_text(f"n: {n}\n")
+    return str(path)
+
+
 def test_experiment_commands_delegate(capsys, monkeypatch, tmp_path):
     calls = []
-    fake = types.ModuleType("experiments.dilemma")
-    fake.run = lambda config_path, out_dir: calls.append((config_path, out_dir)) or tmp_path
-    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
-    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
-    code, out, _ = run_main(capsys, "dilemma", "conf.yaml", "--out", "there")
-    assert code == 0 and calls == [("conf.yaml", "there")]
+    conf = fake_experiment(monkeypatch, tmp_path,
+                           lambda config_path, out_dir: calls.append((config_path, out_dir)) or tmp_path)
+    code, out, _ = run_main(capsys, "fake", conf, "--out", "there")
+    assert code == 0 and calls == [(conf, "there")]
     assert out.strip() == f"results in {tmp_path}"
-    code, _, _ = run_main(capsys, "dilemma", "conf.yaml")
-    assert calls[-1] == ("conf.yaml", None)
+    code, _, _ = run_main(capsys, "fake", conf)
+    assert calls[-1] == (conf, None)
+    # --force reaches a run that takes it, and is refused by one that does not
+    code, _, err = run_main(capsys, "fake", conf, "--force")
+    assert code == 2 and "--force: fake_experiment.run cannot replace" in err
+    forced = []
+    fake_experiment(monkeypatch, tmp_path, lambda c, o, *, force=False: forced.append(force) or tmp_path)
+    assert run_main(capsys, "fake", conf, "--force")[0] == 0 and forced == [True]
 
 
-def test_experiment_errors_are_clean(capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "experiments.adaptation", None)  # import fails
+def test_experiment_errors_are_clean(capsys, monkeypatch, tmp_path):
+    for name in ("experiments.adaptation", "experiments.adaptation.config"):
+        monkeypatch.setitem(sys.modules, name, None)  # import fails
     code, _, err = run_main(capsys, "adapt", "conf.yaml")
     assert code == 2 and "experiments.adaptation is not available" in err
     assert "Traceback" not in err
@@ -150,13 +177,30 @@ def test_experiment_errors_are_clean(capsys, monkeypatch):
     def bad_run(config_path, out_dir):
         raise ConfigError(config_path, "experiment.trials", "expected an integer >= 1, got 0")
 
-    fake = types.ModuleType("experiments.dilemma")
-    fake.run = bad_run
-    monkeypatch.setitem(sys.modules, "experiments.dilemma", fake)
-    monkeypatch.setattr(cli, "enable_compilation_cache", lambda: None)
-    code, _, err = run_main(capsys, "dilemma", "d.yaml")
+    conf = fake_experiment(monkeypatch, tmp_path, bad_run)
+    code, _, err = run_main(capsys, "fake", conf)
     assert code == 2
-    assert err == "mtm dilemma: error: d.yaml: experiment.trials: expected an integer >= 1, got 0\n"
+    assert err == f"mtm fake: error: {conf}: experiment.trials: expected an integer >= 1, got 0\n"
+    # the configuration is checked before the experiment runs (or is imported)
+    conf = fake_experiment(monkeypatch, tmp_path, bad_run, n=0)
+    code, _, err = run_main(capsys, "fake", conf)
+    assert err == f"mtm fake: error: {conf}: n: expected an integer >= 1, got 0\n"
+
+    def failing_run(config_path, out_dir):  # a check of the computation: one line, exit 2
+        raise ValueError("goal: (0.3, 2.0) is outside the arm's reach;\nmove it closer")
+
+    conf = fake_experiment(monkeypatch, tmp_path, failing_run)
+    code, _, err = run_main(capsys, "fake", conf)
+    assert code == 2
+    assert err == (f"mtm fake: error: {conf}: goal: (0.3, 2.0) is outside the arm's reach; "
+                   "move it closer\n")
+
+    def broken_run(config_path, out_dir):  # a bug is not a user's mistake: its traceback
+        raise KeyError("oops")
+
+    conf = fake_experiment(monkeypatch, tmp_path, broken_run)
+    with pytest.raises(KeyError):
+        cli.main(["fake", conf])
 
 
 def test_version_imports_nothing_heavy():
@@ -168,6 +212,35 @@ def test_version_imports_nothing_heavy():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines() == [f"mtm-jax {mtm_jax.__version__}", "[]"]
+
+
+def test_config_errors_and_datasets_do_not_import_jax(tmp_path):
+    """Issue #19, item 8: a mistake in a config (any command's) and `mtm datasets` are
+    answered before JAX (or scipy, matplotlib) is imported."""
+    bad_sweep = tmp_path / "s.yaml"
+    bad_sweep.write_text(yaml.safe_dump({
+        "dataset": {"source": "lasa", "shapes": ["Angle"]}, "output": {"dir": "x"},
+        "queries": {"kind": "random", "count": 0, "seed": 0, "start_offset": 1, "goal_offset": 1}}))
+    bad_dilemma = tmp_path / "d.yaml"
+    bad_dilemma.write_text(DILEMMA.replace("lte:", "lt:"))
+    code = ("import io, sys, contextlib\nfrom mtm_jax.tools import cli\nout = []\n"
+            f"for argv in (['datasets'], ['sweep', {str(bad_sweep)!r}], "
+            f"['dilemma', {str(bad_dilemma)!r}], ['template', {str(bad_dilemma)!r}]):\n"
+            "    err = io.StringIO()\n"
+            "    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):\n"
+            "        out.append((cli.main(argv), err.getvalue().strip()))\n"
+            "print(out)\n"
+            "print([m for m in ('jax', 'scipy', 'matplotlib') if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    results, heavy = proc.stdout.splitlines()
+    assert heavy == "[]", proc.stdout
+    (c0, e0), (c1, e1), (c2, e2), (c3, e3) = eval(results)  # noqa: S307 - our own repr
+    assert c0 == 0 and e0 == ""
+    assert c1 == 2 and e1 == f"mtm sweep: error: {bad_sweep}: queries.count: expected an integer >= 1, got 0"
+    assert c2 == 2 and e2.startswith(f"mtm dilemma: error: {bad_dilemma}: lt: unknown key")
+    assert c3 == 2 and "is a configuration for" not in e3 and e3.startswith("mtm template: error: ")
 
 
 DILEMMA = """\
@@ -225,3 +298,42 @@ def test_progress_on_a_terminal_is_a_bar():
     with Progress(3, "job", "step", stream=log, mode="off") as p:
         p.update(3)
     assert log.getvalue().count("\n") == 1
+
+
+def test_the_time_left_leaves_out_compiling_and_reused_chunks(monkeypatch):
+    """Issue #19, item 5: a first chunk of 31 s (compiling) then chunks of 1 s: the first
+    line says there is no estimate yet, the next ones estimate from the solve rate only
+    (the old estimate, elapsed x left / done, said ~5000 s), and reused chunks add no rate."""
+    import io
+
+    from mtm_jax.tools import progress
+
+    now = [0.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    log = io.StringIO()
+    p = progress.Progress(21000, "lasa", "query", mode="lines", every_s=0.0, stream=log)
+    for t, n, work in ((31.0, 128, True),    # compiled and solved the first chunk
+                       (32.0, 128, True),    # one more chunk in 1 s
+                       (32.5, 1024, False),  # finished chunks reused
+                       (33.0, 128, True)):
+        now[0] = t
+        p.update(n) if work else p.skip(n)
+    lines = log.getvalue().splitlines()
+    assert lines[0] == "lasa: 128/21000 queries (1%), 31 s, the first part included compiling (no estimate yet)"
+    assert lines[1] == f"lasa: 256/21000 queries (1%), 32 s, about {(21000 - 256) / 128:.0f} s left"
+    # 256 queries solved in the 2 s after the first chunk; the 1024 reused ones are not a rate
+    assert lines[3] == f"lasa: 1408/21000 queries (7%), 33 s, about {(21000 - 1408) / 128:.0f} s left"
+
+
+def test_status_codes_read_as_names():
+    """Issue #19, item 4: names in tables and logs, codes kept in the files."""
+    from mtm_jax.results import Status
+    from mtm_jax.tools import report
+
+    codes = np.array([[0, 1], [1, 7]])
+    np.testing.assert_array_equal(report.status_names(codes),
+                                  [["SUCCESS", "MAX_STEPS"], ["MAX_STEPS", "INFEASIBLE"]])
+    counts = report.status_counts(codes)
+    assert counts == {"MAX_STEPS": 2, "INFEASIBLE": 1, "SUCCESS": 1}
+    assert report.status_text(counts, exclude_success=True) == "2 Status.MAX_STEPS, 1 Status.INFEASIBLE"
+    assert all(name in Status.__members__ for name in counts)

@@ -5,6 +5,7 @@ Table columns: ``run``, one column per swept key (e.g. ``bounds.relative_width``
 requested endpoint), ``cost`` (J of eq. (2)), ``start_error`` = ``|x_0 - start|``,
 ``goal_error`` = ``|x_{T-1} - goal|``, ``max_violation``, ``converged``, ``iterations``,
 ``status`` (a :class:`mtm_jax.Status` code; ``converged`` is ``status == 0``),
+``status_name`` (its name: ``SUCCESS``, ``MAX_STEPS``, ...),
 ``kkt_residual`` (from :class:`mtm_jax.MorphResult`), ``bounds_active`` (the unbounded
 reproduction violates the bounds in this dimension) and ``samples_on_bound`` (samples of
 the solution that lie exactly on a bound, endpoints excluded).
@@ -20,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mtm_jax.results import status_counts
-from mtm_jax.tools.config import FigureSpec, NoBounds, OutputSpec
+from mtm_jax.tools.report import status_counts, status_names
+from mtm_jax.tools.config import FigureSpec, OutputSpec
 from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
 from mtm_jax.tools.sweep.bounds import build_bounds
@@ -96,11 +97,11 @@ def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs
                     chunks.drop_x(k)
         if figs.enabled:
             bounds = None
-            if k_show and not isinstance(run.bounds, NoBounds):
-                lo_b, hi_b = build_bounds(
-                    run, np.repeat(qs.demos[i], k_show, axis=0),
-                    qs.starts[i, :, :k_show].reshape(-1, dim),
-                    qs.goals[i, :, :k_show].reshape(-1, dim), cfg_file)
+            lo_b, hi_b = build_bounds(
+                run, np.repeat(qs.demos[i], k_show, axis=0),
+                qs.starts[i, :, :k_show].reshape(-1, dim),
+                qs.goals[i, :, :k_show].reshape(-1, dim), cfg_file) if k_show else (None, None)
+            if lo_b is not None:
                 shape4 = (n_d, k_show, t, dim)
                 bounds = (np.broadcast_to(lo_b, (n_d * k_show, t, dim)).reshape(shape4),
                           np.broadcast_to(hi_b, (n_d * k_show, t, dim)).reshape(shape4))
@@ -109,20 +110,21 @@ def write_run_outputs(chunks: RunChunks, cfg_file: str, output: OutputSpec, figs
                                qs.unit)
             panels.append(panel)
             if figs.per_shape:
-                rel = fig_dir / f"{shape}.png"
+                rel = fig_dir / figs.file(shape)
                 if pool is None:
-                    save_shape_figure(panel, store.path(rel), title=title)
+                    save_shape_figure(panel, store.path(rel), title, figs.dpi)
                 else:
-                    pending.append(pool.submit(save_shape_figure, panel, store.path(rel), title))
+                    pending.append(pool.submit(save_shape_figure, panel, store.path(rel), title,
+                                               figs.dpi))
                 figures.append(rel.as_posix())
         if pool is None:
             progress.update(1)
     if figs.enabled and figs.overview:
-        rel = fig_dir / "overview.png"
+        rel = fig_dir / figs.file("overview")
         if pool is None:
-            save_overview(panels, store.path(rel), title=title)
+            save_overview(panels, store.path(rel), title, figs.dpi)
         else:
-            pending.append(pool.submit(save_overview, panels, store.path(rel), title))
+            pending.append(pool.submit(save_overview, panels, store.path(rel), title, figs.dpi))
         figures.append(rel.as_posix())
     if pool is not None:
         for done in as_completed(pending):
@@ -169,6 +171,8 @@ def table_columns(run, qs, per_query) -> dict[str, np.ndarray]:
     cols["goal"] = qs.goals.reshape(-1)
     for m in METRICS:
         cols[m] = per_query[m].reshape(-1)
+        if m == "status":
+            cols["status_name"] = status_names(cols[m])
     return cols
 
 
