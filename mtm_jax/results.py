@@ -82,10 +82,10 @@ _MESSAGES = {
     Status.EVENT_NOT_APPLIED: "execution: an event could not be applied (see the log's events)",
     Status.JOINT_LIMIT: "execution: a joint reached or passed its limit",
     Status.GOAL_NOT_REACHED: "execution: the TCP did not end within the goal tolerance",
-    Status.SIMULATION_UNSTABLE: "execution: the simulation diverged (MuJoCo found a NaN, "
-                                "infinite or huge acceleration, velocity or position and reset "
-                                "the arm); the log ends before that step and nothing after it "
-                                "is a result",
+    Status.SIMULATION_UNSTABLE: "execution: the simulation diverged (a joint faster than "
+                                "100 rad/s, a non-finite state, or MuJoCo found a huge "
+                                "acceleration and reset the arm); the log ends before that "
+                                "step and nothing after it is a result",
     Status.ORIENTATION_NOT_MET: "position first: the position was reached within its "
                                 "tolerance, the orientation was not (the nearest the position "
                                 "allows; for an execution, beyond "

@@ -52,6 +52,10 @@ FREE_STEPS = 250
 """The longest chunk of a free execution (bounds the memory of a round and what a cut
 re-simulates)."""
 
+MAX_JOINT_SPEED = 100.0
+"""rad/s (m/s): a joint faster than this (30 times the UR5e's limit) means the simulation
+diverged (``Status.SIMULATION_UNSTABLE``)."""
+
 REPLAN_BATCH = 16
 """Re-plans solved together: kinematics rolls out up to 16 trajectories per compiled call at
 about the cost of one."""
@@ -444,9 +448,13 @@ class _Batch:
                           state=states, sensordata=sensors)
         self.simulated += len(rows) * width
         # A diverged step: MuJoCo resets the arm when it finds a NaN, infinite or huge value
-        # (its time goes back to 0), or the state is not finite. The log ends before it.
+        # (its time goes back to 0), the state is not finite, or a joint moves faster than
+        # any arm can (MuJoCo's own check comes only at 1e10; a 1e8 N push flings the Katana's
+        # joints by hundreds of rad first). The log ends before it.
         expected = (start[:, None] + offset[None, 1:width + 1]) * h
-        broken = ((np.abs(states[..., 0] - expected) > 0.5 * h)
+        nq, nv = sim.model.nq, sim.model.nv
+        speed = np.max(np.abs(states[..., 1 + nq:1 + nq + nv]), axis=-1)
+        broken = ((np.abs(states[..., 0] - expected) > 0.5 * h) | ~(speed <= MAX_JOINT_SPEED)
                   | ~np.all(np.isfinite(states), axis=-1) | ~np.all(np.isfinite(sensors), axis=-1))
         broken &= offset[None, :width] < n[:, None]
         unstable = broken.any(axis=1)
