@@ -222,7 +222,7 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
     assert log.metrics["max_tracking_error"] < 2e-3
     assert log.metrics["effort_saturation_steps"] == 0
     assert log.metrics["max_velocity_ratio"] < 1.0
-    with pytest.raises(ValueError, match=r"q_start\(s\)\[0\]: its TCP is"):
+    with pytest.raises(ValueError, match=r"q_start: its TCP is"):
         execute(ur5e_sim, demo, demo[0], goal, 3.0, mask="pose", q_start=q[-1])
 
 
@@ -247,7 +247,7 @@ def test_ur5e_tracks_a_pose_trajectory(ur5e_sim):
                                                 ">= 0"),
     (dict(options=ExecuteOptions(threads=0)), r"options\.threads: expected an integer >= 1"),
     (dict(options=ExecuteOptions(phase_stop="yes")), r"options\.phase_stop"),
-    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar or \(1,\)"),
+    (dict(duration=[4.0, 3.0]), r"duration: expected a scalar, got shape \(2,\)"),
 ])
 def test_bad_input_is_an_error_before_simulating(katana_sim, letter, ends, change, match):
     args = dict(start=ends[0], goal=ends[1], duration=DURATION)
@@ -306,7 +306,8 @@ def test_a_release_after_the_log_has_no_release_speed(katana_sim, letter, ends):
 
     chunk = [(ends[0], ends[1], [], {"_release": 100.0}),
              (ends[0], ends[1], [], {"_release": 1.0})]
-    recs = compute_chunk(SimpleNamespace(duration=DURATION), katana_sim, letter, chunk)
+    recs = compute_chunk(SimpleNamespace(duration=DURATION, mask="position+axis"), katana_sim,
+                         letter, chunk)
     assert recs[0]["extra"]["release_speed_ratio"] is None
     assert 0.0 < recs[1]["extra"]["release_speed_ratio"] <= 1.0  # the same run: its own peak
 
@@ -369,3 +370,176 @@ def test_execute_applies_the_rotation_tolerance(katana_sim, letter, ends, nomina
                      options=ExecuteOptions(goal_rotation_tolerance=rot / 2))
     assert strict.metrics["goal_rotation_error"] == rot
     assert strict.status == Status.GOAL_NOT_REACHED
+
+
+def test_the_arm_is_not_a_step_ahead_of_its_reference(letter, ends):
+    """A stiff arm (30 Hz) follows its reference within the acceleration lag, which shrinks
+    as 1 / bandwidth^2: row n's TCP must be nearer the reference at t_n than at t_{n+1}
+    (a set-point taken one step late puts the arm a step ahead, by the TCP speed times h)."""
+    from mtm_jax.execution import build_model
+
+    sim = build_model("katana", bandwidth=30.0)
+    log = execute(sim, letter[::4], *ends, 2.0)
+    p, ref = log.tcp[:, :3, 3], log.tcp_ref[:, :3, 3]
+    now = np.sqrt(np.mean(np.sum((p[:-1] - ref[:-1]) ** 2, axis=1)))
+    ahead = np.sqrt(np.mean(np.sum((p[:-1] - ref[1:]) ** 2, axis=1)))
+    assert now < 0.5 * ahead
+
+
+def test_ur5e_start_branch_is_chosen_for_the_whole_plan(ur5e_sim):
+    """Issue #19 item 3: a pose demo that is the FK of a smooth UR5e joint path inside the
+    limits, start and goal the FK of joints near its ends. The start's IK branch with the most
+    room at sample 0 meets a limit later on; the branch must be chosen for the whole plan (as
+    ``ik_trajectory`` does), so every sample's IK succeeds and the joint plan's FK is the
+    plan."""
+    from kinematics import poses_to_task, task_to_poses
+
+    robot = ur5e_sim.robot
+    s = np.linspace(0, 1, 50)[:, None]
+    qa = np.array([0.2, -1.3, 1.5, -1.8, -1.4, 0.3])
+    qb = np.array([1.1, -0.9, 1.0, -1.2, -1.1, 1.2])
+    q = qa + s * (qb - qa) + 0.15 * np.sin(2 * np.pi * s) * np.array([1, -0.5, 0.7, 0.3, 0.4,
+                                                                        0.5])
+    rng = np.random.default_rng(3)
+    start = robot.fk(q[0] + rng.uniform(-0.05, 0.05, 6))
+    goal = robot.fk(q[-1] + rng.uniform(-0.05, 0.05, 6))
+    log = execute(ur5e_sim, robot.fk(q), start, goal, 2.0, mask="pose")
+    assert np.all(log.ik_success) and log.status == Status.SUCCESS
+    planned = task_to_poses(log.plan, poses_to_task(robot.fk(q))[1])
+    np.testing.assert_allclose(robot.fk(log.joints_plan)[:, :3, 3], planned[:, :3, 3],
+                               atol=2e-6)
+    assert log.metrics["goal_error"] < 1e-4
+
+
+
+def test_a_diverged_simulation_is_never_a_success(katana_sim, letter, ends):
+    """Issue #18 item 4: a 1e8 N push makes MuJoCo find a huge acceleration and reset the arm
+    to q = 0. The run must say so (SIMULATION_UNSTABLE) and its log end before the reset:
+    every logged TCP is the FK of its logged joints and moves less than 1 cm per step."""
+    log = execute(katana_sim, letter[::4], *ends, 2.0, events=[Push(0.5, 0.51, [1e8, 0, 0])])
+    assert log.status == Status.SIMULATION_UNSTABLE and not log.success
+    m = log.metrics
+    assert m["simulation_unstable"] and 0.5 <= m["unstable_time"] <= 0.52
+    assert log.t[-1] < m["unstable_time"]
+    np.testing.assert_allclose(log.tcp[-50:], katana_sim.robot.fk(log.q[-50:]), atol=1e-9)
+    assert np.max(np.linalg.norm(np.diff(log.tcp[:, :3, 3], axis=0), axis=1)) < 0.01
+    assert not log.events[-1].applied and "diverged" in log.events[-1].note  # push_end
+
+
+def test_robustness_tables_never_count_a_diverged_run():
+    from experiments.execution.compute import robustness_outcomes
+
+    row = dict(goal_error_mm=0.0, ik_failures=0, joint_limit_steps=0, events_not_applied=0,
+               hold_s=0.0, push_N=1e8, max_tracking_error_mm=0.1, release_speed_ratio=None,
+               acceleration_vs_nominal=1.0, time_to_goal_s=1.0)
+    out = robustness_outcomes([dict(row, status="simulation unstable"),
+                               dict(row, status="success")])
+    assert out["within_0.1mm_of_goal"] == 1 and out["simulation_unstable"] == 1
+    assert out["without_ik_failures_within_0.1mm"] == 1
+
+
+def test_an_obstacle_may_appear_where_the_arm_has_been(katana_sim, letter, ends):
+    """Issue #19 item 9b: a circle on the start position, appearing 1.5 s after the arm left
+    it, is no reason to refuse the run (the start is behind the arm)."""
+    circle = mtm_jax.Spheres(ends[0][None, :2, 3], np.array([0.004]))
+    log = execute(katana_sim, letter[::4], *ends, 2.0, obstacle_dims=(0, 1),
+                  events=[ObstacleAppears(1.5, circle)])
+    (ev,) = log.events
+    assert ev.kind == "obstacle" and ev.applied
+    assert log.status == Status.SUCCESS
+
+
+@pytest.mark.parametrize("change, match, absent", [
+    (dict(start=np.full((4, 4), np.nan)), r"^start: pose has non-finite entries$", "starts"),
+    (dict(demo=np.tile(np.eye(4), (3, 1, 1))), r"^demo: expected TCP poses \(T, 4, 4\) with T >= 4",
+     "(1, T"),
+    (dict(start=np.eye(3)), r"^start: expected a \(4, 4\) TCP pose, got shape \(3, 3\)$", "(1,"),
+    (dict(q_start=np.zeros(3)), r"^q_start: expected shape \(5,\)", "(1,"),
+    (dict(duration=0.3), r"^duration: 0.3 s is too short for options.ease_time = 0.1 s", ""),
+])
+def test_errors_of_one_execution_name_its_own_arguments(katana_sim, letter, ends, change,
+                                                         match, absent):
+    """Issue #19 items 2 and 9b: no batch axis ("starts", "(1, T, 4, 4)") in the errors of a
+    single execution; a duration too short for the ease is an error naming ``duration``."""
+    args = dict(demo=letter, start=ends[0], goal=ends[1], duration=DURATION)
+    args.update(change)
+    with pytest.raises(ValueError, match=match) as info:
+        execute(katana_sim, **args)
+    assert absent == "" or absent not in str(info.value)
+
+
+@pytest.fixture(scope="module")
+def kinesthetic(katana_sim):
+    """Issue #17's case: a demo recorded kinesthetically (the FK of a smooth Katana joint
+    path; its tool axis leaves the arm's vertical plane), start and goal the FK of joints
+    within 0.05 rad of the demo's ends."""
+    robot = katana_sim.robot
+    s = np.linspace(0, 1, 100)[:, None]
+    qa, qb = np.array([-0.4, 1.3, -1.2, -1.6, 0.3]), np.array([0.5, 0.9, -0.7, -1.0, 1.0])
+    q = qa + s * (qb - qa) + 0.12 * np.sin(2 * np.pi * s) * np.array([1.0, 0.5, -0.6, 0.8, 0.4])
+    rng = np.random.default_rng(0)
+    qs, qg = q[0] + rng.uniform(-0.05, 0.05, 5), q[-1] + rng.uniform(-0.05, 0.05, 5)
+    return q, robot.fk(q), robot.fk(qs), robot.fk(qg), qs, qg
+
+
+def test_kinesthetic_demo_in_joint_space(katana_sim, kinesthetic):
+    """Issue #17 bar, joint space: SUCCESS, no IK along the way, goal error < 0.1 mm, TCP
+    tracking < 0.5 mm, the joints inside their limits (the plan inside them less the margin
+    by construction), a C2 reference."""
+    q, _, start, goal, qs, qg = kinesthetic
+    robot = katana_sim.robot
+    log = execute(katana_sim, q, start, goal, DURATION, space="joint")
+    m = log.metrics
+    assert log.status == Status.SUCCESS and log.space == "joint" and np.all(log.ik_success)
+    assert m["goal_error"] < 1e-4 and m["max_tracking_error"] < 5e-4
+    margin = ExecuteOptions().joint_margin
+    assert np.all(log.joints_plan >= robot.lower + margin - 1e-12)
+    assert np.all(log.joints_plan <= robot.upper - margin + 1e-12)
+    assert np.all((log.q > robot.lower) & (log.q < robot.upper)) and m["joint_limit_steps"] == 0
+    # The goal is the IK of the goal pose nearest the demo's end joints: within 0.05 rad.
+    assert np.max(np.abs(log.joints_plan[-1] - q[-1])) < 0.1
+    np.testing.assert_allclose(log.tcp_plan, robot.fk(log.joints_plan)[:, :3, 3], atol=1e-12)
+    steps = np.max(np.abs(np.diff(log.qd_ref, axis=0)), axis=1)
+    assert np.max(steps) < 0.05 * np.max(np.abs(log.qd_ref))  # no velocity jump
+    # Joints given directly: the same plan.
+    same = execute(katana_sim, q, qs, qg, DURATION, space="joint")
+    assert same.status == Status.SUCCESS and same.metrics["goal_error"] < 1e-4
+    with pytest.raises(ValueError, match="obstacles are task-space spheres"):
+        execute(katana_sim, q, qs, qg, DURATION, space="joint",
+                obstacles=mtm_jax.Spheres(np.zeros((1, 3)), np.array([0.01])))
+    with pytest.raises(ValueError, match=r"demo: expected joint configurations \(T, 5\)"):
+        execute(katana_sim, robot.fk(q), qs, qg, DURATION, space="joint")
+
+
+def test_kinesthetic_demo_in_task_space_position_first(katana_sim, kinesthetic):
+    """Issue #17 bar, task space: the least-squares IK loses the position plan (IK failures,
+    the case before the fix); position first follows it within 0.1 mm, reports the tool-axis
+    error per sample, and fails only a tolerance the user asked for."""
+    _, demo, start, goal, _, _ = kinesthetic
+    robot = katana_sim.robot
+    plain = execute(katana_sim, demo, start, goal, DURATION)
+    assert plain.status == Status.IK_NOT_CONVERGED and plain.metrics["ik_failures"] > 50
+    log = execute(katana_sim, demo, start, goal, DURATION, priority="position")
+    m = log.metrics
+    assert log.status == Status.SUCCESS and np.all(log.ik_success)
+    assert m["path_deviation"] < 1e-4 and m["goal_error"] < 1e-4
+    kinematic = np.linalg.norm(robot.fk(log.joints_plan)[:, :3, 3] - log.tcp_plan, axis=1)
+    assert np.max(kinematic) < 2e-6
+    # The tool-axis error per sample, against the plan's axis (an independent computation).
+    from kinematics import task_to_poses
+
+    axis = task_to_poses(log.plan, poses_to_task_reference(demo))[:, :3, 2]
+    reached = robot.fk(log.joints_plan)[:, :3, 2]
+    angle = np.arctan2(np.linalg.norm(np.cross(axis, reached), axis=1),
+                       np.sum(axis * reached, axis=1))
+    np.testing.assert_allclose(log.ik_rotation_error, angle, atol=1e-7)
+    assert m["max_ik_rotation_error"] > 1e-3 and m["ik_rotation_misses"] > 0
+    strict = execute(katana_sim, demo, start, goal, DURATION, priority="position",
+                     options=ExecuteOptions(path_rotation_tolerance=1e-3))
+    assert strict.status == Status.ORIENTATION_NOT_MET
+
+
+def poses_to_task_reference(poses):
+    from kinematics import poses_to_task
+
+    return poses_to_task(poses)[1]
