@@ -108,7 +108,7 @@ def bench_obstacles(args) -> dict:
         "status": status_counts(res.status),
         "collision_free_exact": float(res.collision_free.mean()),
         "collision_free_dense_check": float((check >= -1e-9).mean()),
-        "converged_but_colliding": int((res.converged & (check < -1e-9)).sum()),
+        "converged_but_colliding": int((res.success & (check < -1e-9)).sum()),
         "rounds": np.bincount(res.rounds).tolist(),
         "queries_with_merged_obstacles": int((res.merges > 0).sum()),
         "J": pct(cost), "J_obstacle_free": pct(cost_free),

@@ -59,7 +59,7 @@ def main():
         data = random_bounded(rng, args.problems, t)
         f32 = [np.asarray(a, np.float32) for a in data]
         ref = mtm_jax.morph_batch(*(a.astype(np.float64) for a in f32))  # same data, float64
-        assert np.all(ref.converged)
+        assert np.all(ref.success)
         mag = np.max(np.abs(np.where(np.isfinite(f32[3]), f32[3], 0.0)), axis=1)
         mag = np.maximum(mag, np.max(np.abs(f32[0]), axis=1))
         rng_x = np.ptp(ref.x, axis=1)

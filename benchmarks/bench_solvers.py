@@ -138,7 +138,7 @@ def run_bounded(name, t, b, subset, args, results):
     row["native"] = {
         "time_per_problem_s": t_native / n_prob,
         "threads": _native._threads(),
-        "converged": float(np.mean(res.converged)),
+        "converged": float(np.mean(res.success)),
         "active_problems": float(np.mean(res.iterations > 0)),
         "face_solves_mean": faces,
         "face_solves_max": int(np.max(res.iterations)),
@@ -287,7 +287,7 @@ def run_latency(args, results):
             times.append(time.perf_counter() - t0)
         row[label] = {"median_s": float(np.median(times)), "p90_s": float(np.quantile(times, 0.9)),
                       "face_solves": res.iterations.tolist(),
-                      "certified": bool(np.all(res.converged))}
+                      "certified": bool(np.all(res.success))}
     results.append(row)
     print(f"  latency: {row}", flush=True)
 
@@ -302,7 +302,7 @@ s = demo[0] + rng.normal(0, .1, ({b}, 2)); g = demo[-1] + rng.normal(0, .1, ({b}
 lo = np.full(({t}, 2), -np.inf); lo[{t} // 3: 2 * {t} // 3] = -0.3
 r = mtm_jax.morph_batch(demo, s, g, lo, None)
 t1 = time.perf_counter()
-assert r.converged.all() and (r.iterations > 0).any()
+assert r.success.all() and (r.iterations > 0).any()
 r = mtm_jax.morph_batch(demo, s[:{b} - 7], g[:{b} - 7], lo, None)  # a new batch size
 t2 = time.perf_counter()
 lo2 = np.full(({t} + 50, 2), -np.inf); lo2[{t} // 3: 2 * {t} // 3] = -0.3

@@ -34,5 +34,5 @@ res = mtm_jax.morph_batch(demo, starts, goals, lower, upper)
 seconds = time.perf_counter() - t0
 on_bound = ((res.x == lower) | (res.x == upper))[:, 1:-1].any(axis=(1, 2))
 print(f"{B} queries, T = {t}: {seconds:.2f} s including compilation")
-print(f"certified optimal: {res.converged.all(axis=1).mean():.1%} of queries; "
+print(f"certified optimal: {res.success.all(axis=1).mean():.1%} of queries; "
       f"touching a bound: {on_bound.mean():.1%}; max violation {res.max_violation.max():.1e}")

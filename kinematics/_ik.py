@@ -199,7 +199,7 @@ class TrajectoryIKResult(NamedTuple):
         return self.status != Status.IK_NOT_CONVERGED
 
 
-def status_of(success):
+def _ik_status(success):
     """int32 :class:`mtm_jax.Status` codes for a bool success array."""
     return jnp.where(success, jnp.int32(Status.SUCCESS), jnp.int32(Status.IK_NOT_CONVERGED))
 
@@ -324,7 +324,7 @@ def _levenberg_marquardt(chain: Chain, mask: str, prm: IKParams, target, q0):
     s = jax.lax.while_loop(cond, body, state)
     within = jnp.all((s.q >= lower) & (s.q <= upper))
     success = within & _converged(mask, prm, s.pos_err, s.rot_err) & jnp.all(jnp.isfinite(s.q))
-    return IKResult(s.q, status_of(success), s.pos_err, s.rot_err, s.evaluations - 1)
+    return IKResult(s.q, _ik_status(success), s.pos_err, s.rot_err, s.evaluations - 1)
 
 
 class _PriorityState(NamedTuple):

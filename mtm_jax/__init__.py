@@ -4,7 +4,7 @@ Public API (flat, as in optax / optimistix)::
 
     import mtm_jax
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)   # (B, T, D)
-    res.x, res.cost, res.converged
+    res.x, res.cost, res.success
 
 Layers, imports pointing one way (a module never imports one further down this list):
 ``results``, ``_boundary``, ``_problem``, ``_banded``, ``_face`` (the problem and its

@@ -46,7 +46,7 @@ from mtm_jax._problem import D2_COLUMNS, BoxQP
 #: Rounding allowance of the certificate, in units of the float's epsilon times the size of
 #: the quantity checked (solution size for violations, second-difference size for multipliers).
 ROUNDING = 64.0
-#: ``converged`` for a backend that is not exact means: within this distance (relative to the
+#: ``success`` for a backend that is not exact means: within this distance (relative to the
 #: solution's size) of the certified optimum of the face the backend's answer identifies.
 DISTANCE_TOL = 1e-9
 

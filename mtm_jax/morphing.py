@@ -564,7 +564,7 @@ def morph_batch(demos, starts, goals, lower=None, upper=None, *,
 
     Returns:
         :class:`mtm_jax.MorphResult`: numpy arrays (float64) for numpy inputs; JAX arrays in
-        the inputs' dtype for JAX inputs (see the module docstring). ``converged`` is the
+        the inputs' dtype for JAX inputs (see the module docstring). ``success`` is the
         KKT certificate of the returned ``x`` for every backend.
 
     Raises:

@@ -1,11 +1,11 @@
 """One status convention for every result of the package (morph, avoid, replan, IK, execution).
 
 Each result carries a ``status`` array of :class:`Status` codes (int32, so that results stay
-JAX pytrees); ``converged`` / ``success`` are derived from it (``status == Status.SUCCESS``),
-never stored beside it. As in optimistix's ``RESULTS``, every code carries its message::
+JAX pytrees); ``success`` is derived from it (``status == Status.SUCCESS``), never stored
+beside it, with the same name in every result (morph, avoid, IK, execution). As in optimistix's ``RESULTS``, every code carries its message::
 
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
-    bad = np.flatnonzero(~res.converged.all(axis=1))
+    bad = np.flatnonzero(~res.success.all(axis=1))
     print([mtm_jax.Status(int(s)).message for s in res.status[bad, 0]])
 """
 
@@ -93,6 +93,14 @@ _MESSAGES = {
 }
 
 
+def _deprecated_converged() -> None:
+    import warnings
+
+    warnings.warn("MorphResult.converged / AvoidResult.converged are now .success (the one name "
+                  "for status == Status.SUCCESS in every result of the package)",
+                  DeprecationWarning, stacklevel=3)
+
+
 class MorphResult(NamedTuple):
     """Result of :func:`mtm_jax.morph_batch` (shapes below) or :func:`mtm_jax.morph` (without
     the ``B`` axis). numpy arrays from numpy inputs, JAX arrays from JAX inputs.
@@ -124,9 +132,15 @@ class MorphResult(NamedTuple):
     max_violation: object
 
     @property
-    def converged(self):
+    def success(self):
         """``(B, D)`` bool: ``status == Status.SUCCESS`` (certified optimal)."""
         return self.status == Status.SUCCESS
+
+    @property
+    def converged(self):
+        """Deprecated name of :attr:`success` (kept for existing code; warns)."""
+        _deprecated_converged()
+        return self.success
 
 
 class AvoidResult(NamedTuple):
@@ -173,9 +187,15 @@ class AvoidResult(NamedTuple):
         return self.morph.cost
 
     @property
-    def converged(self):
+    def success(self):
         """``(B,)`` bool: ``status == Status.SUCCESS``."""
         return self.status == Status.SUCCESS
+
+    @property
+    def converged(self):
+        """Deprecated name of :attr:`success` (kept for existing code; warns)."""
+        _deprecated_converged()
+        return self.success
 
     def reason(self, query: int) -> str:
         """The :class:`Status` message of one query."""

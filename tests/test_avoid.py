@@ -70,7 +70,7 @@ def test_every_query_is_collision_free_on_samples_and_segments(solved):
     demos, starts, goals, free, centers, radii, res = solved
     assert (dense_clearance(np.asarray(free.x), centers, radii)[:-6] < 0).all()  # on the path
     assert (res.status == Status.SUCCESS).all(), [res.reason(int(i)) for i in np.flatnonzero(res.status)]
-    assert res.converged.all() and res.collision_free.all()
+    assert res.success.all() and res.collision_free.all()
     assert (dense_clearance(res.x, centers, radii) >= -1e-12).all()
     np.testing.assert_allclose(res.clearance, dense_clearance(res.x, centers, radii, n=2001),
                                atol=1e-3)
@@ -106,7 +106,7 @@ def test_user_bounds_hold_exactly_and_pinned_samples_stay():
     assert (res.morph.max_violation[ok] == 0).all()
     assert (res.x[:, 10] == x0[:, 10]).all()
     assert (dense_clearance(res.x[ok], centers[ok], radii[ok]) >= -1e-12).all()
-    assert not res.converged[~ok].any()
+    assert not res.success[~ok].any()
 
 
 def test_margin_is_kept_and_window_variant_avoids_too():
@@ -167,7 +167,7 @@ def test_no_room_is_reported_not_hidden():
     obstacles = Spheres([[5.0, 0.0]], [1.0])
     band = np.array([-np.inf, -0.5]), np.array([np.inf, 0.5])  # |y| <= 0.5: no way around
     res = morph_avoiding(demo, demo[:1], demo[-1:], *band, obstacles=obstacles)
-    assert res.status[0] == Status.NO_ROOM and not res.converged.any()
+    assert res.status[0] == Status.NO_ROOM and not res.success.any()
     assert not res.collision_free[0] and res.clearance[0] < 0
     assert "no room" in res.reason(0)
 
@@ -189,7 +189,7 @@ def test_iteration_limit_is_reported():
     # Going around the first circle (above it) runs into the second one.
     obstacles = Spheres([[3.0, -0.3], [5.5, 1.6]], [1.0, 0.9])
     res = morph_avoiding(demo, demo[:1], demo[-1:], obstacles=obstacles, max_iterations=1)
-    assert res.status[0] == Status.STILL_COLLIDING and not res.converged.any()
+    assert res.status[0] == Status.STILL_COLLIDING and not res.success.any()
     assert Status.STILL_COLLIDING.message.startswith("iteration limit")
     res = morph_avoiding(demo, demo[:1], demo[-1:], obstacles=obstacles)
     assert res.status[0] == Status.SUCCESS and res.rounds[0] >= 2
@@ -282,7 +282,7 @@ def test_morph_avoiding_one_query():
     obstacles = Spheres([[5.0, 1.0]], [0.8])
     res = morph_avoiding(demo, demo[:1], demo[-1:], obstacles=obstacles)
     assert isinstance(res, mtm_jax.AvoidResult) and res.status[0] == Status.SUCCESS
-    assert res.x.shape == (1, 40, 2) and res.collision_free[0] and res.converged[0]
+    assert res.x.shape == (1, 40, 2) and res.collision_free[0] and res.success[0]
     assert np.linalg.norm(res.x[0] - [5.0, 1.0], axis=1).min() >= 0.8
     assert isinstance(res.morph, mtm_jax.MorphResult)
     with pytest.raises(ValueError, match="the start starts"):

@@ -1,4 +1,4 @@
-"""``converged`` is one KKT certificate for every backend and every scale (issue #12),
+"""``success`` is one KKT certificate for every backend and every scale (issue #12),
 checked against the exact rational reference of the tests."""
 
 import numpy as np
@@ -31,7 +31,7 @@ def test_hostile_cases_certified_and_optimal_with_defaults(name, t, backend):
     demo, start, goal, lower, upper, lift = hostile(name, t)
     res = mtm_jax.morph(demo[:, None], [start], [goal], lower[:, None], upper[:, None],
                         solver=exact_solver(backend))
-    assert bool(res.converged[0]), mtm_jax.Status(int(res.status[0])).message
+    assert bool(res.success[0]), mtm_jax.Status(int(res.status[0])).message
     dist, kkt = exact_certificate(demo, start, goal, lower, upper, res.x[:, 0])
     assert kkt
     assert dist <= 1e-9 * lift  # relative to the size of the deformation itself
@@ -51,7 +51,7 @@ def test_certificate_is_scale_free(scale, backend):
     upper = np.stack([np.full(t, np.inf), -lower[:, 1]], axis=1)
     res = mtm_jax.morph(scale * demo, scale * start, scale * goal, scale * lower, scale * upper,
                         solver=exact_solver(backend))
-    assert bool(np.all(res.converged))
+    assert bool(np.all(res.success))
     for j in range(2):
         dist, kkt = exact_certificate(scale * demo[:, j], scale * start[j], scale * goal[j],
                                       scale * lower[:, j], scale * upper[:, j], res.x[:, j])
@@ -82,7 +82,7 @@ def lasa_bounded(t, b, seed):
 def test_exact_answers_on_lasa_pass_the_exact_reference(backend):
     demos, starts, goals, lower, upper = lasa_bounded(200, 6, seed=3)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
-    assert bool(np.all(res.converged))
+    assert bool(np.all(res.success))
     for b in range(6):
         for d in range(2):
             dist, kkt = exact_certificate(demos[b, :, d], starts[b, d], goals[b, d],
@@ -93,13 +93,13 @@ def test_exact_answers_on_lasa_pass_the_exact_reference(backend):
 @pytest.mark.parametrize("solver", ["scipy", "lbfgsb"])
 def test_other_backends_never_claim_an_answer_off_the_optimum(solver):
     """Issue #12 item 1: 8 hidden bounded LASA queries at T = 150; every answer more than
-    1e-6 x range from the certified optimum says converged=False."""
+    1e-6 x range from the certified optimum says success=False."""
     demos, starts, goals, lower, upper = lasa_bounded(150, 8, seed=11)
     exact = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
-    assert bool(np.all(exact.converged))
+    assert bool(np.all(exact.success))
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=solver)
     off = np.max(np.abs(res.x - exact.x), axis=1) > 1e-6 * np.ptp(demos, axis=1)
     assert off.any()  # the comparison is not vacuous: these backends do miss
-    assert not np.any(off & res.converged)
+    assert not np.any(off & res.success)
     statuses = set(np.unique(res.status[off]).tolist())
     assert statuses <= {mtm_jax.Status.NOT_CERTIFIED, mtm_jax.Status.MAX_STEPS}

@@ -25,7 +25,7 @@ def test_fig2_matches_bvls(t, backend):
     res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     ref = bvls(demo[:, 0], start[0], goal[0], lower[:, 0], upper[:, 0])
     rng = np.ptp(demo)
-    assert bool(res.converged[0])
+    assert bool(res.success[0])
     assert np.max(np.abs(np.asarray(res.x[:, 0]) - ref)) <= 1e-8 * rng
     # The bound is really active (the example is not the closed form).
     assert np.min(np.asarray(res.x[t // 2 :, 0])) == pytest.approx(-0.7, abs=0)
@@ -38,7 +38,7 @@ def test_fig2_certified_at_t1000(t, backend):
     res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
     face_err, min_mult, viol = kkt_certificate(demo[:, 0], x, lower[:, 0], upper[:, 0])
-    assert bool(res.converged[0])
+    assert bool(res.success[0])
     assert face_err <= 1e-7 * np.ptp(demo)
     assert min_mult >= -1e-12
     assert viol == 0.0
@@ -50,7 +50,7 @@ def test_random_bounded_t200_matches_bvls(backend):
     rng = np.random.default_rng(1)
     demos, starts, goals, lower, upper = random_problem(rng, 6, 200, 2)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
-    assert bool(np.all(res.converged))
+    assert bool(np.all(res.success))
     assert np.any(np.asarray(res.iterations) > 0)
     for b in range(6):
         for d in range(2):
@@ -64,7 +64,7 @@ def test_random_bounded_t1000_certified(backend):
     rng = np.random.default_rng(2)
     demos, starts, goals, lower, upper = random_problem(rng, 4, 1000, 2)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=exact_solver(backend))
-    assert bool(np.all(res.converged))
+    assert bool(np.all(res.success))
     for b in range(4):
         for d in range(2):
             face_err, min_mult, viol = kkt_certificate(
@@ -91,7 +91,7 @@ def test_closed_form_equals_dense_solve():
     np.testing.assert_array_equal(np.asarray(res.x[:, 0]), starts)
     np.testing.assert_array_equal(np.asarray(res.x[:, -1]), goals)
     assert float(np.max(res.cost)) < 1e-20
-    assert bool(np.all(res.converged)) and int(np.max(res.iterations)) == 0
+    assert bool(np.all(res.success)) and int(np.max(res.iterations)) == 0
 
 
 def test_inactive_bounds_give_closed_form():
@@ -111,7 +111,7 @@ def test_batch_equals_single_queries():
     for b in range(5):
         one = mtm_jax.morph(demos[b], starts[b], goals[b], lower[b], upper[b])
         np.testing.assert_allclose(np.asarray(one.x), np.asarray(batch.x[b]), atol=1e-12)
-        np.testing.assert_array_equal(np.asarray(one.converged), np.asarray(batch.converged[b]))
+        np.testing.assert_array_equal(np.asarray(one.success), np.asarray(batch.success[b]))
 
 
 def test_shared_demo_and_broadcast_bounds():
@@ -131,7 +131,7 @@ def test_fixed_interior_sample(backend):
     lower[30] = upper[30] = 0.25  # a via point
     res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
-    assert float(x[30]) == 0.25 and bool(res.converged[0])
+    assert float(x[30]) == 0.25 and bool(res.success[0])
     face_err, min_mult, viol = kkt_certificate(demo[:, 0], x, lower[:, 0], upper[:, 0])
     assert face_err <= 1e-8 * np.ptp(demo) and viol == 0.0
     assert min_mult >= -1e-12
@@ -154,11 +154,11 @@ def test_not_converged_is_reported(backend):
     starved = exact_solver(backend, max_steps=4, max_ipm_iterations=2)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=starved)
     good = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
-    assert bool(np.all(good.converged)) and not bool(np.all(res.converged))
+    assert bool(np.all(good.success)) and not bool(np.all(res.success))
     wrong = np.max(np.abs(np.asarray(res.x) - np.asarray(good.x)), axis=1) > 1e-6
     assert wrong.any()
     # Every answer that is off is flagged as not converged.
-    assert not np.any(wrong & np.asarray(res.converged))
+    assert not np.any(wrong & np.asarray(res.success))
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -180,7 +180,7 @@ def test_property_kkt_endpoints_feasible(backend, t, seed, width):
     res = mtm_jax.morph(demo, start, goal, lower, upper, solver=exact_solver(backend))
     x = np.asarray(res.x[:, 0])
     assert x[0] == start[0] and x[-1] == goal[0]
-    assert bool(res.converged[0])
+    assert bool(res.success[0])
     face_err, min_mult, viol = kkt_certificate(demo[:, 0], x, lower[:, 0], upper[:, 0])
     assert viol == 0.0
     assert face_err <= 1e-9 * max(np.ptp(demo), 1.0)
@@ -197,7 +197,7 @@ def test_blocked_solve_equals_one_wide_batch():
                                solver=mtm_jax.Exact(block_size=0, backend="jax"))
     np.testing.assert_array_equal(np.asarray(blocked.x), np.asarray(wide.x))
     np.testing.assert_array_equal(np.asarray(blocked.iterations), np.asarray(wide.iterations))
-    assert bool(np.all(blocked.converged))
+    assert bool(np.all(blocked.success))
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -207,7 +207,15 @@ def test_each_exact_method_alone_is_exact(method, backend):
     demos, starts, goals, lower, upper = random_problem(rng, 8, 200, 2)
     solver = exact_solver(backend, method=method, max_steps=50)
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper, solver=solver)
-    assert bool(np.all(res.converged))
+    assert bool(np.all(res.success))
     for b in range(4):
         ref = bvls(demos[b, :, 0], starts[b, 0], goals[b, 0], lower[b, :, 0], upper[b, :, 0])
         assert np.max(np.abs(np.asarray(res.x[b, :, 0]) - ref)) <= 1e-8 * np.ptp(demos[b, :, 0])
+
+
+def test_success_is_the_one_name_and_converged_a_deprecated_alias():
+    demo, start, goal, lower, upper = fig2(100)
+    res = mtm_jax.morph(demo, start, goal, lower, upper)
+    assert bool(res.success[0]) and int(res.status[0]) == mtm_jax.Status.SUCCESS
+    with pytest.warns(DeprecationWarning, match=r"now \.success"):
+        assert np.array_equal(res.converged, res.success)

@@ -48,7 +48,7 @@ def library_certificate(demos, starts, goals, lower, upper, x):
 def test_kernel_equals_the_jax_backend_on_bounded_lasa_queries():
     args = lasa_bounded(200, 8, seed=5)
     native, oracle = both(args)
-    assert np.all(native.converged) and np.any(native.iterations > 1)
+    assert np.all(native.success) and np.any(native.iterations > 1)
     assert_same(native, oracle, args[0])
     np.testing.assert_allclose(native.kkt_residual, oracle.kkt_residual, atol=1e-15)
     # The library's certificate, computed independently of the kernel, accepts its answers
@@ -74,7 +74,7 @@ def test_starved_solves_fail_alike_on_both_backends():
     rng = np.random.default_rng(7)
     args = random_problem(rng, 8, 200, 2)
     native, oracle = both(args, max_steps=4, max_ipm_iterations=2)
-    assert np.any(native.status == Status.MAX_STEPS) and np.any(native.converged)
+    assert np.any(native.status == Status.MAX_STEPS) and np.any(native.success)
     # Iterations differ: the JAX backend's host path re-solves every dimension of a query that
     # has one at its step limit (the kernel only that dimension).
     assert_same(native, oracle, args[0], iterations=False)
@@ -87,7 +87,7 @@ def test_faces_beyond_max_knots_are_max_steps_on_both_backends():
     native, oracle = both((demo, [[0.0]], [[0.0]], -0.4, 0.4), max_knots=8)
     assert int(native.status[0, 0]) == int(oracle.status[0, 0]) == Status.MAX_STEPS
     wide = mtm_jax.morph(demo, [0.0], [0.0], -0.4, 0.4, solver=exact_solver("native"))
-    assert bool(wide.converged[0])
+    assert bool(wide.success[0])
 
 
 @pytest.mark.parametrize("t", [1000, 4000])
@@ -98,7 +98,7 @@ def test_kernel_answers_pass_the_exact_rational_reference(t):
     lower, upper = np.where(band, -0.6, -np.inf), np.where(band, 0.6, np.inf)
     res = mtm_jax.morph(demo[:, None], [0.3], [-0.2], lower[:, None], upper[:, None],
                         solver=exact_solver("native"))
-    assert bool(res.converged[0])
+    assert bool(res.success[0])
     dist, kkt = exact_certificate(demo, 0.3, -0.2, lower, upper, res.x[:, 0])
     assert kkt and dist <= 1e-12
 
@@ -154,14 +154,14 @@ def test_float32_through_the_kernel_is_the_float64_optimum_rounded():
     lower, upper = np.where(band, -0.6, -np.inf), np.where(band, 0.6, np.inf)
     f32 = [jnp.asarray(a, jnp.float32) for a in (demo, [0.3], [-0.2], lower, upper)]
     exact = mtm_jax.morph(*(np.asarray(a, np.float64) for a in f32))  # the same data, float64
-    assert bool(exact.converged[0]) and exact.iterations[0] > 0
+    assert bool(exact.success[0]) and exact.iterations[0] > 0
     native = mtm_jax.morph(*f32, solver=exact_solver("native"))
-    assert native.x.dtype == jnp.float32 and bool(native.converged[0])
+    assert native.x.dtype == jnp.float32 and bool(native.success[0])
     np.testing.assert_array_equal(np.asarray(native.x), exact.x.astype(np.float32))
     oracle = mtm_jax.morph(*f32, solver=exact_solver("jax"))
     assert int(oracle.status[0]) == Status.LOW_PRECISION
     closed = mtm_jax.morph(*f32[:3], -2.0, 2.0, solver=exact_solver("jax"))  # bounds inactive
-    assert bool(closed.converged[0])
+    assert bool(closed.success[0])
 
 
 @pytest.mark.parametrize("backend", ["native", "jax"])
@@ -212,7 +212,7 @@ def test_without_the_kernel_the_jax_path_runs_and_says_so_once():
         demo = np.sin(np.linspace(0, 3, 40))[:, None]
         for _ in range(3):
             r = mtm_jax.morph(demo, [0.5], [0.0], -0.8, 0.8)
-            assert bool(r.converged[0])
+            assert bool(r.success[0])
         print("ok")
     """)
     env = {"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"}

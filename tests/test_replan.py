@@ -65,7 +65,7 @@ def test_matches_dense_least_squares(plans):
         np.testing.assert_allclose(res.x[q], ref, rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.cost, np.asarray(mtm_jax.dissimilarity(demos, res.x)),
                                rtol=1e-9, atol=1e-12)
-    assert res.converged.all()
+    assert res.success.all()
 
 
 def test_kept_part_goal_and_continuity_exact(plans):
@@ -120,7 +120,7 @@ def test_bounded_replan_matches_bounded_least_squares(plans):
     assert active.any()
     res = replan_batch(demos[q], x[q:q + 1], t, new_goals[q:q + 1], lower, upper)
     ref = dense_replan(demos[q], x[q], t, new_goals[q], lower, upper)
-    assert res.converged.all()
+    assert res.success.all()
     assert ((res.x[0] <= upper) & (res.x[0] >= lower))[t + 2:].all()
     assert res.max_violation.max() == 0
     assert np.abs(np.asarray(res.x)[0] - ref).max() < 1e-6 * np.ptp(ref)
@@ -166,7 +166,7 @@ def test_replan_with_an_obstacle_keeps_the_replans_certificate():
     far = Spheres([[1e4, 1e4]], [1.0])
     sloppy = mtm_jax.ScipyLBFGSB(maxiter=1)
     plain = replan_batch(demo, x, 50, goal, upper=upper, solver=sloppy)
-    assert not np.asarray(plain.converged).all()
+    assert not np.asarray(plain.success).all()
     res = replan_avoiding(demo, x, 50, goal, upper=upper, obstacles=far, solver=sloppy)
     assert res.collision_free[0] and res.status[0] == Status.SOLVE_FAILED
     exact = replan_avoiding(demo, x, 50, goal, upper=upper, obstacles=far)

@@ -34,7 +34,7 @@ def test_scipy_reports_nonconvergence_honestly():
     demos, starts, goals, lower, upper = small_problem()
     res = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
                               solver=mtm_jax.ScipyLBFGSB(maxiter=1))
-    assert not np.all(np.asarray(res.converged))
+    assert not np.all(np.asarray(res.success))
 
 
 def test_clarabel_agrees_at_t200():

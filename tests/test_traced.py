@@ -51,7 +51,7 @@ def test_jit_grad_matches_central_differences_for_all_five_arguments(t):
     def loss_host(*a):  # the eager numpy path, independent of the JAX derivative
         return float(np.sum(weights * mtm_jax.morph_batch(*a).x))
 
-    assert bool(np.all(mtm_jax.morph_batch(*args).converged))
+    assert bool(np.all(mtm_jax.morph_batch(*args).success))
     assert np.any(mtm_jax.morph_batch(*args).iterations > 0)  # bounds are active
     grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3, 4)))(*(jnp.asarray(a) for a in args))
     for i in range(5):
@@ -95,7 +95,7 @@ def test_morph_batch_under_the_callers_jit():
                                                             (demos, starts, goals, lower, upper)))
     assert isinstance(traced.x, jax.Array)
     np.testing.assert_allclose(np.asarray(traced.x), host.x, atol=1e-12)
-    np.testing.assert_array_equal(np.asarray(traced.converged), host.converged)
+    np.testing.assert_array_equal(np.asarray(traced.success), host.success)
 
 
 def test_shape_errors_at_trace_time_and_infeasibility_as_a_status():
@@ -160,17 +160,17 @@ def test_public_api_with_x64_off_keeps_float64_on_the_host_and_respects_jax_dtyp
         res = mtm_jax.morph(demo, [0.8], [-0.3], lower, -lower)
         assert all(isinstance(f, np.ndarray) for f in res), [type(f) for f in res]
         assert res.x.dtype == np.float64 and res.cost.dtype == np.float64
-        assert bool(res.converged[0])
+        assert bool(res.success[0])
         j = mtm_jax.morph(jnp.asarray(demo), jnp.asarray([0.8]), jnp.asarray([-0.3]),
                           jnp.asarray(lower), jnp.asarray(-lower))
         assert isinstance(j.x, jax.Array) and j.x.dtype == jnp.float32
-        assert bool(j.converged[0])
+        assert bool(j.success[0])
         assert np.max(np.abs(np.asarray(j.x, np.float64) - res.x)) < 1e-5
         c = mtm_jax.dissimilarity(demo[None], res.x[None])
         assert isinstance(c, np.ndarray) and c.dtype == np.float64
         a = mtm_jax.morph_avoiding(np.stack([10 * s, np.sin(np.pi * s)], 1), [[0.0, 0.0]],
                                    [[10.0, 0.0]], obstacles=mtm_jax.Spheres([[5.0, 1.0]], [0.5]))
-        assert a.x.dtype == np.float64 and bool(a.converged[0])
+        assert a.x.dtype == np.float64 and bool(a.success[0])
         r = mtm_jax.replan_batch(demo, res.x[None], 20, [[0.1]])
         assert r.x.dtype == np.float64
         print("ok")

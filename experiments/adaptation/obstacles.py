@@ -73,7 +73,7 @@ def compute(cfg: ObstaclesConfig) -> dict:
     seconds = time.perf_counter() - t0
     return dict(demos=demos, starts=starts, goals=goals, reps=reps, x_free=x_free,
                 cost_free=np.asarray(free.cost), centers=centers, radii=radii, x=res.x,
-                cost=res.cost, status=res.status, converged=np.asarray(res.converged).reshape(len(demos), -1).all(axis=1),
+                cost=res.cost, status=res.status, converged=np.asarray(res.success).reshape(len(demos), -1).all(axis=1),
                 collision_free=res.collision_free, clearance=res.clearance, rounds=res.rounds,
                 merges=res.merges, safe_radii=res.safe_radii, seconds=np.array(seconds))
 

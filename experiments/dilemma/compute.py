@@ -112,7 +112,7 @@ def compute_shape(cfg: DilemmaConfig, shape: str) -> tuple[ShapeQueries, dict, d
     traj, valid = {}, {}
     mtm = mtm_jax.morph_batch(demos_q, sq.starts, sq.goals)
     traj[Setting("mtm")] = np.asarray(mtm.x)
-    valid[Setting("mtm")] = np.asarray(mtm.converged).all(axis=1)
+    valid[Setting("mtm")] = np.asarray(mtm.success).all(axis=1)
     traj[Setting("lte")] = LTE(cfg.lte.weight).edit(demos_q, sq.starts, sq.goals)
     valid[Setting("lte")] = np.ones(n, bool)
 

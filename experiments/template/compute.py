@@ -141,7 +141,7 @@ def _errors(templates, targets, lower, upper, scale):
     and whether every morph was certified. ``templates``, ``targets`` ``(F, T, D)``."""
     res = mtm_jax.morph_batch(templates, targets[:, 0], targets[:, -1], lower, upper)
     rms = np.sqrt(np.mean(((res.x - targets) / scale[:, None, None]) ** 2, axis=(1, 2)))
-    return rms, np.asarray(res.converged).all(axis=1)
+    return rms, np.asarray(res.success).all(axis=1)
 
 
 def leave_one_out(folds: Folds, templates: np.ndarray) -> dict[str, np.ndarray]:

@@ -53,11 +53,11 @@ Differences from the paper, and why:
   the cost (the paper's sub-problem drops them), so the re-solved part joins the rest with
   continuous velocity instead of a kink.
 
-Guarantee. :class:`mtm_jax.AvoidResult` ``converged`` is True for a query only if every sample and
+Guarantee. :class:`mtm_jax.AvoidResult` ``success`` is True for a query only if every sample and
 every segment between consecutive samples is at distance ``>= radius + margin`` from every
 obstacle (checked exactly on the final trajectory, not inferred from the bounds), the
 endpoints are exactly the requested ones, the user's bounds hold, and every solve
-converged. Anything else is ``converged = False`` with a :class:`mtm_jax.Status` reason
+converged. Anything else is ``success = False`` with a :class:`mtm_jax.Status` reason
 (``NO_ROOM``, ``STILL_COLLIDING``, ``SOLVE_FAILED``). The continuous-time path between
 samples is the polyline through them.
 
@@ -127,7 +127,7 @@ def avoid(x, demos, obstacles: Spheres, lower=None, upper=None, *, window: int |
         max_inflation: cap on the segment inflation ``1 / sqrt(1 - sin phi)`` of the safe
             radius (default 2, reached at ``phi = 48.6`` degrees between consecutive corners:
             a crossing of 3 samples around half the obstacle). Beyond it segments are not
-            guaranteed by construction; the final exact check still decides ``converged``.
+            guaranteed by construction; the final exact check still decides ``success``.
         solver: the bounded solver (default ``"exact"``), as in ``morph_batch``.
         chunk_size: queries per solver call (fixed shape, one compilation).
 
@@ -206,13 +206,13 @@ def avoid_solved(first: MorphResult, demos, obstacles: Spheres, lower, upper, op
     the obstacles by the caller, under the caller's argument names."""
     x, demos_b, spheres, lo, hi = _prepare(first.x, demos, obstacles, lower, upper)
     centers, radii = (np.asarray(a) for a in spheres)
-    status = np.where(np.asarray(first.converged).all(axis=1), Status.SUCCESS,
+    status = np.where(np.asarray(first.success).all(axis=1), Status.SUCCESS,
                       Status.SOLVE_FAILED).astype(np.int32)
     kkt = np.array(first.kkt_residual)
     iters = np.array(first.iterations, np.int64)
     x = np.array(x)
     out = run_rounds(x, demos_b, centers, radii, lo, hi, opts, status, kkt, iters)
-    out[1] &= np.asarray(first.converged)
+    out[1] &= np.asarray(first.success)
     return finish(out[0], demos_b, centers, radii, lo, hi, opts, status, kkt, iters, *out[1:])
 
 

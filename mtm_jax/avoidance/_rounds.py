@@ -83,7 +83,7 @@ def run_rounds(x, demos, centers, radii, lo, hi, opts: AvoidOptions, status, kkt
                 x[idx], c_work[idx], r_work[idx], corners[idx], lo[idx], hi[idx], opts, n)
             res = morph_batch(demos[idx], x[idx, 0], x[idx, -1],
                               _pad(lower, size), _pad(upper, size), solver=opts.solver)
-            conv = np.asarray(res.converged)[:n]
+            conv = np.asarray(res.success)[:n]
             ok = ~conflict & conv.all(axis=1)
             upd = part[~conflict]
             x[upd] = np.asarray(res.x)[:n][~conflict]

@@ -16,7 +16,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-import mtm_jax
+from mtm_jax.avoidance import avoid
+from mtm_jax.morphing import morph_batch
+from mtm_jax.obstacles import Spheres
+from mtm_jax.replan import replan_batch as replan_pinned
+from mtm_jax.replan import retime
+from mtm_jax.results import Status
 
 
 class Replanned(NamedTuple):
@@ -32,31 +37,31 @@ class Replanned(NamedTuple):
 
 def _avoid(x: np.ndarray, demo: np.ndarray, spheres, dims, lower, upper) -> Replanned:
     d = list(dims)
-    res = mtm_jax.avoid(x[None][..., d], demo[None][..., d], spheres,
+    res = avoid(x[None][..., d], demo[None][..., d], spheres,
                         None if lower is None else lower[None][..., d],
                         None if upper is None else upper[None][..., d])
     out = x.copy()
     out[:, d] = np.asarray(res.x)[0]
-    ok = bool(np.asarray(res.converged)[0])
-    note = "" if ok else f"avoidance: {mtm_jax.Status(int(np.asarray(res.status)[0])).message}"
+    ok = bool(np.asarray(res.success)[0])
+    note = "" if ok else f"avoidance: {Status(int(np.asarray(res.status)[0])).message}"
     return Replanned(out, ok, "" if ok else "avoidance", note)
 
 
 def _certified(x: np.ndarray, status: np.ndarray) -> Replanned:
-    bad = np.flatnonzero(status != mtm_jax.Status.SUCCESS)
+    bad = np.flatnonzero(status != Status.SUCCESS)
     if bad.size:
         return Replanned(x, False, "morph", f"morph not certified in dimension {bad[0]}: "
-                                            f"{mtm_jax.Status(int(status[bad[0]])).message}")
+                                            f"{Status(int(status[bad[0]])).message}")
     return Replanned(x, True, "", "")
 
 
 def plan_batch(demos: np.ndarray, starts: np.ndarray, goals: np.ndarray, spheres: list,
                dims, lower=None, upper=None) -> list[Replanned]:
     """Algorithm 4 lines 1-6 for ``B`` queries: ``demos`` ``(B, T, D)``, ``starts``/``goals``
-    ``(B, D)``, ``spheres``: ``B`` entries (:class:`mtm_jax.Spheres` or None); ``lower``,
+    ``(B, D)``, ``spheres``: ``B`` entries (:class:`Spheres` or None); ``lower``,
     ``upper``: None or ``(D,)`` box bounds for every sample. One morph for all; the avoidance
     per query that has obstacles."""
-    res = mtm_jax.morph_batch(demos, starts, goals, lower, upper)
+    res = morph_batch(demos, starts, goals, lower, upper)
     x, status = np.asarray(res.x, dtype=np.float64), np.asarray(res.status)
     out = []
     for i, sp in enumerate(spheres):
@@ -80,7 +85,7 @@ def replan_batch(demos: np.ndarray, plans: np.ndarray, ks: np.ndarray, goals: np
     their second differences are 0 in both, the ones at the junction involve only pinned
     samples, so the free samples' problem is the same, in the same shape (no new
     compilation)."""
-    res = mtm_jax.replan_batch(demos, plans, np.asarray(ks, dtype=np.int64), goals, lower,
+    res = replan_pinned(demos, plans, np.asarray(ks, dtype=np.int64), goals, lower,
                                upper)
     new, status = np.asarray(res.x, dtype=np.float64), np.asarray(res.status)
     t = plans.shape[1]
@@ -137,7 +142,7 @@ class PaperRetiming:
         if dist_old == 0 and dist_new > 0:
             return 1.0, (f"paper ratio undefined (dist_old = 0 at sample {k}, dist_new = "
                          f"{dist_new:.6g} rad); time step kept")
-        out = mtm_jax.retime(dt, before[None], after[None], np.int64(k))
+        out = retime(dt, before[None], after[None], np.int64(k))
         return float(np.asarray(out.ratio)[0]), ""
 
 

@@ -306,11 +306,11 @@ def inside_sphere(point: np.ndarray, spheres, dims) -> int | None:
 
 def merge_spheres(a, b):
     """The obstacles of ``a`` (or None) and ``b`` together."""
-    import mtm_jax
+    from mtm_jax.obstacles import Spheres
 
     if a is None:
         return b
-    return mtm_jax.Spheres(np.concatenate([np.asarray(a.centers), np.asarray(b.centers)]),
+    return Spheres(np.concatenate([np.asarray(a.centers), np.asarray(b.centers)]),
                            np.concatenate([np.asarray(a.radii), np.asarray(b.radii)]))
 
 

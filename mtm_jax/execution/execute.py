@@ -34,7 +34,7 @@ from mtm_jax.execution import _engine
 from mtm_jax.execution._planning import RETIMINGS
 from mtm_jax.execution._spaces import SPACES, JointSpace, Names, TaskSpace
 from mtm_jax.execution.events import check_events
-from mtm_jax.execution.log import ExecutionLog, compute_metrics, status_of
+from mtm_jax.execution.log import ExecutionLog, compute_metrics, execution_status
 from mtm_jax.execution.model import SimRobot
 from mtm_jax.execution.options import ExecuteOptions, check_options
 
@@ -128,10 +128,10 @@ def execute_batch(sim: SimRobot, demo, starts, goals, duration, mask: str = "pos
     Returns:
         ``B`` :class:`~mtm_jax.execution.ExecutionLog`.
     """
-    import mtm_jax
+    from mtm_jax.obstacles import Spheres
 
     b = np.shape(starts)[0] if np.ndim(starts) else 0
-    if obstacles is None or isinstance(obstacles, mtm_jax.Spheres):
+    if obstacles is None or isinstance(obstacles, Spheres):
         per_obstacles = [obstacles] * b
     else:
         per_obstacles = list(obstacles)
@@ -246,7 +246,7 @@ def _log_of(sim: SimRobot, q: _engine.Query, rows: tuple, mask: str, opts: Execu
                               velocity_limit=sim.velocity_limit, effort_limit=sim.effort_limit,
                               phase_end=t - 1, rotation_tolerance=opts.ik_rotation_tolerance,
                               unstable_time=unstable)
-    return log._replace(metrics=metrics, status=status_of(
+    return log._replace(metrics=metrics, status=execution_status(
         metrics, opts.goal_tolerance, mask, opts.goal_rotation_tolerance,
         opts.path_rotation_tolerance))
 

@@ -43,7 +43,7 @@ class ExecutionLog(NamedTuple):
         status: int, a :class:`mtm_jax.results.Status` code: ``SUCCESS``, or the first of
             ``SIMULATION_UNSTABLE``, ``IK_NOT_CONVERGED``, ``ORIENTATION_NOT_MET``,
             ``EVENT_NOT_APPLIED``, ``JOINT_LIMIT``, ``GOAL_NOT_REACHED`` (position or, with
-            an orientation mask, rotation at the end; see :func:`status_of`) that applies.
+            an orientation mask, rotation at the end; see :func:`execution_status`) that applies.
         tcp_plan, tcp_plan_initial: ``(T, 3)`` m, the TCP positions of ``plan`` and
             ``plan_initial`` (the first three columns in task space, their forward
             kinematics in joint space).
@@ -216,7 +216,7 @@ def compute_metrics(log: ExecutionLog, *, robot, mask: str, tool_axis, duration:
     }
 
 
-def status_of(metrics: dict, goal_tolerance: float, mask: str,
+def execution_status(metrics: dict, goal_tolerance: float, mask: str,
               goal_rotation_tolerance: float,
               path_rotation_tolerance: float = float("inf")) -> int:
     """The log's :class:`~mtm_jax.results.Status` code (see :class:`ExecutionLog`).

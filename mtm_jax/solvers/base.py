@@ -11,7 +11,7 @@ where ``delta = x - (demo + ramp)`` is the offset of the trajectory from the unc
 optimum, so that the demo's second differences cancel and the problem is well scaled. Fixed
 samples (the two endpoints, and any sample with ``lower == upper``) have ``lower_t == upper_t``.
 
-Whatever a backend reports (``SolveOutput.stopped``), ``MorphResult.converged`` is the
+Whatever a backend reports (``SolveOutput.stopped``), ``MorphResult.success`` is the
 library's KKT certificate of
 the returned trajectory (:func:`mtm_jax._face.certify`): a backend that computes that very
 certificate itself says so with ``certifies = True``.

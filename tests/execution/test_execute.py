@@ -356,11 +356,11 @@ def test_ik_failures_replaced_before_they_are_reached_do_not_count(katana_sim, l
     ("position", float("nan"), Status.SUCCESS),  # no orientation tracked
 ])
 def test_the_status_checks_the_goal_orientation(mask, rotation_error, status):
-    from mtm_jax.execution.log import status_of
+    from mtm_jax.execution.log import execution_status
 
     metrics = dict(ik_failures=0, events_not_applied=0, joint_limit_steps=0,
                    max_limit_violation=0.0, goal_error=1e-6, goal_rotation_error=rotation_error)
-    assert status_of(metrics, 1e-4, mask, 1e-3) == status
+    assert execution_status(metrics, 1e-4, mask, 1e-3) == status
 
 
 def test_execute_applies_the_rotation_tolerance(katana_sim, letter, ends, nominal):

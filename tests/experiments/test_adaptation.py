@@ -128,7 +128,7 @@ def test_morph_avoiding_takes_obstacles():
     obstacles = mtm_jax.Spheres([[5.0, 1.0]], [0.8])
     res = mtm_jax.morph_avoiding(demo, demo[:1], demo[-1:], obstacles=obstacles)
     assert isinstance(res, mtm_jax.AvoidResult) and res.status[0] == 0
-    assert res.x.shape == (1, 40, 2) and res.collision_free[0] and res.converged.all()
+    assert res.x.shape == (1, 40, 2) and res.collision_free[0] and res.success.all()
     assert np.linalg.norm(res.x[0] - [5.0, 1.0], axis=1).min() >= 0.8
     plain = mtm_jax.morph(demo, demo[0], demo[-1])
     assert isinstance(plain, mtm_jax.MorphResult)

@@ -475,7 +475,7 @@ def test_a_band_contains_its_start_and_goal_exactly(tmp_path, bounds):
         assert np.all(lo[:, k] <= pts) and np.all(pts <= hi[:, k])
     assert np.all(lo <= hi)
     res = mtm_jax.morph_batch(demos, starts, goals, lo, hi)  # raised ValueError before
-    assert res.converged.all()
+    assert res.success.all()
     np.testing.assert_array_equal(res.x[:, 0], starts)
     np.testing.assert_array_equal(res.x[:, -1], goals)
 

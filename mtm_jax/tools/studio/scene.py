@@ -326,7 +326,7 @@ def _morph(setup, demo, start, goal, lower, upper, switch, moved):
                                   np.array([o.radius for o in setup.obstacles], np.float64))
     if spheres is None:
         res = mtm_jax.morph(demo, start, goal, lower, upper)
-        x, status, ok = res.x, res.status, bool(np.all(res.converged))
+        x, status, ok = res.x, res.status, bool(np.all(res.success))
     else:
         out = mtm_jax.morph_avoiding(demo, start[None], goal[None], b(lower), b(upper),
                                      obstacles=spheres)
@@ -337,7 +337,7 @@ def _morph(setup, demo, start, goal, lower, upper, switch, moved):
         nominal = x
         if spheres is None:
             res = mtm_jax.replan_batch(demo, x[None], switch, moved[None], b(lower), b(upper))
-            x, status, ok = res.x[0], res.status[0], bool(np.all(res.converged))
+            x, status, ok = res.x[0], res.status[0], bool(np.all(res.success))
         else:
             out = mtm_jax.replan_avoiding(demo, x[None], switch, moved[None], b(lower),
                                           b(upper), obstacles=spheres)

@@ -190,7 +190,7 @@ def chunk_metrics(pending, n_real: int, dtype: str) -> tuple[dict[str, np.ndarra
     x = x_pad[:n_real]
     out = {
         "cost": np.asarray(res.cost)[:n_real],
-        "converged": np.asarray(res.converged)[:n_real],
+        "converged": np.asarray(res.success)[:n_real],
         "status": np.asarray(res.status)[:n_real].astype(np.int64),
         "kkt_residual": np.asarray(res.kkt_residual)[:n_real],
         "iterations": np.asarray(res.iterations)[:n_real],
