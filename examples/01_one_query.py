@@ -21,10 +21,10 @@ goal = demo[-1] + np.array([-2.0, 4.0])
 
 res = mtm_jax.morph(demo, start, goal)
 print(f"T = {T}: x {res.x.shape}, starts at {res.x[0]}, ends at {res.x[-1]}")
-print(f"pattern cost J per dimension {res.cost}, converged {res.success}")
+print(f"pattern cost J per dimension {res.cost}, certified {res.success}")
 
 # The same query with a ceiling: no sample above y = 30 mm.
 upper = np.array([np.inf, 30.0])
 capped = mtm_jax.morph(demo, start, goal, upper=upper)
 print(f"with y <= 30 mm: max y {capped.x[:, 1].max():.3f} mm, J {capped.cost}, "
-      f"converged {capped.success}")
+      f"certified {capped.success}")

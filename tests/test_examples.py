@@ -1,7 +1,6 @@
 """Every script in examples/ runs to the end (small sizes) and prints what it promises."""
 
-import os
-import subprocess
+import runpy
 import sys
 from pathlib import Path
 
@@ -13,7 +12,7 @@ EXAMPLES = sorted((REPO / "examples").glob("[0-9][0-9]_*.py"))
 # a small size argument per script (scripts not listed run without one)
 SIZES = {"01_one_query.py": "50", "02_batch_with_bounds.py": "8", "03_obstacles.py": "4",
          "04_replanning.py": "4", "06_dmp_comparison.py": "4"}
-EXPECT = {"01_one_query.py": "converged [ True  True]",
+EXPECT = {"01_one_query.py": "certified [ True  True]",
           "02_batch_with_bounds.py": "certified optimal: 100.0% of queries",
           "03_obstacles.py": "4 queries: 4 collision-free",
           "04_replanning.py": "executed part changed by 0.0e+00 mm",
@@ -27,11 +26,14 @@ def test_the_numbered_examples_are_there():
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.name for p in EXAMPLES])
-def test_example_runs(script):
+def test_example_runs(script, monkeypatch, capsys):
+    """Each script as ``python examples/NN_name.py SIZE`` would run it, in this process (a
+    subprocess would spend most of its time importing JAX again)."""
     args = [SIZES[script.name]] if script.name in SIZES else []
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
-                          timeout=600, cwd=REPO,
-                          env=dict(os.environ, PYTHONPATH=str(REPO), MPLBACKEND="Agg"))
-    assert proc.returncode == 0, proc.stderr
+    monkeypatch.setattr(sys, "argv", [str(script), *args])
+    monkeypatch.chdir(REPO)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out
     if script.name in EXPECT:
-        assert EXPECT[script.name] in proc.stdout, proc.stdout
+        assert EXPECT[script.name] in out, out

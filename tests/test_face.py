@@ -1,5 +1,6 @@
 """Spline face solves and the certificate (mtm_jax._face) against dense linear algebra."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -7,6 +8,12 @@ from _reference import exact_certificate, second_difference_matrix
 
 from mtm_jax._face import certify, multipliers, solve_face
 from mtm_jax._problem import BoxQP
+
+# Jitted once per shape: called eagerly, every operation of the solve compiles on its own
+# (4-5x the compile time).
+solve_face = jax.jit(solve_face, static_argnames=("max_knots", "differentiable"))
+multipliers = jax.jit(multipliers)
+certify = jax.jit(certify, static_argnames=("max_knots",))
 
 
 def random_faces(rng, t, n):
@@ -45,7 +52,7 @@ def dense_face(lo, hi, fixed, at_lower, at_upper):
 def test_face_optimum_and_multipliers_match_dense(t, max_knots):
     rng = np.random.default_rng(t)
     lo, hi, fixed, al, au = random_faces(rng, t, 40)
-    face = solve_face(*(jnp.asarray(a) for a in (lo, hi, fixed, al, au)), max_knots)
+    face = solve_face(*(jnp.asarray(a) for a in (lo, hi, fixed, al, au)), max_knots=max_knots)
     pinned = fixed | al | au
     free = ~pinned
     knots = pinned & (np.roll(free, 1, axis=0) | np.roll(free, -1, axis=0))

@@ -188,14 +188,15 @@ def test_property_kkt_endpoints_feasible(backend, t, seed, width):
 
 
 def test_blocked_solve_equals_one_wide_batch():
-    """The JAX backend's blocks (block_size) do not change its answers."""
+    """The JAX backend's blocks (block_size) do not change its answers: blocks of 16 give
+    the kernel's answers (which solves every problem on its own) and its iterations."""
     rng = np.random.default_rng(8)
     demos, starts, goals, lower, upper = random_problem(rng, 21, 40, 2)
     blocked = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
-                                  solver=mtm_jax.Exact(block_size=16, backend="jax"))  # 3 blocks
+                                  solver=exact_solver("jax", block_size=16))  # 3 blocks
     wide = mtm_jax.morph_batch(demos, starts, goals, lower, upper,
-                               solver=mtm_jax.Exact(block_size=0, backend="jax"))
-    np.testing.assert_array_equal(np.asarray(blocked.x), np.asarray(wide.x))
+                               solver=exact_solver("native"))
+    np.testing.assert_allclose(np.asarray(blocked.x), np.asarray(wide.x), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(np.asarray(blocked.iterations), np.asarray(wide.iterations))
     assert bool(np.all(blocked.success))
 
