@@ -177,7 +177,10 @@ def _dispatch(run, flat, idx, chunk_solver: ChunkSolver, file):
     demos, s, g = demos_all[group[idx]], starts[idx], goals[idx]
     lo, hi = build_bounds(run, demos, s, g, file, deviation[group[idx]])
     res = chunk_solver(demos, s, g, lo, hi)
-    ref = None if lo is None else chunk_solver(demos, s, g)
+    # The exact solver starts from the unbounded reproduction and spends no iteration where
+    # it satisfies the bounds; other solvers need it solved to know whether they are active.
+    exact = getattr(chunk_solver, "solver", None) is not None and chunk_solver.solver.certifies
+    ref = None if lo is None or exact else chunk_solver(demos, s, g)
     return demos, s, g, lo, hi, res, ref
 
 
@@ -204,13 +207,17 @@ def chunk_metrics(pending, n_real: int, dtype: str) -> tuple[dict[str, np.ndarra
     else:
         lo_b = np.broadcast_to(lo, x_pad.shape)[:n_real]
         hi_b = np.broadcast_to(hi, x_pad.shape)[:n_real]
-        x_ref = np.asarray(ref.x)[:n_real]
-        out["bounds_active"] = np.any((x_ref < lo_b) | (x_ref > hi_b), axis=1)
+        if ref is None:  # the exact solver: iterations > 0 iff the closed form leaves a bound
+            out["bounds_active"] = out["iterations"] > 0
+        else:
+            x_ref = np.asarray(ref.x)[:n_real]
+            out["bounds_active"] = np.any((x_ref < lo_b) | (x_ref > hi_b), axis=1)
         inner = slice(1, -1)
         on = (x[:, inner] == lo_b[:, inner]) | (x[:, inner] == hi_b[:, inner])
         out["samples_on_bound"] = on.sum(axis=1).astype(np.int64)
-    stored = x.astype(dtype)
-    out["storage_error"] = np.abs(stored.astype(np.float64) - x).max(axis=(1, 2))
+    stored = x.astype(dtype, copy=False)
+    out["storage_error"] = (np.zeros(len(x)) if stored.dtype == x.dtype else
+                            np.abs(stored.astype(np.float64) - x).max(axis=(1, 2)))
     return out, stored
 
 
