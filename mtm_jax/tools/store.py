@@ -38,6 +38,7 @@ import io
 import json
 import math
 import os
+import zipfile
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterable
 
@@ -130,9 +131,27 @@ def _finite(obj):
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    """``np.savez`` (uncompressed) of ``arrays`` as bytes."""
+    """The bytes of an uncompressed ``.npz`` (what ``np.savez`` writes, read by ``np.load``)
+    of ``arrays``: each array's ``.npy`` header and its memory written once (``np.savez``
+    copies through a buffered iterator: 3x the time for a sweep's 11 MB trajectory file)."""
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
+        for name, value in arrays.items():
+            value = np.asarray(value)
+            if not value.flags.c_contiguous:
+                value = np.ascontiguousarray(value)  # only here: it makes 0-d arrays 1-d
+            if value.dtype.hasobject:
+                raise ValueError(f"arrays[{name!r}]: expected numbers, got dtype {value.dtype}")
+            header = io.BytesIO()
+            info = np.lib.format.header_data_from_array_1_0(value)
+            try:
+                np.lib.format.write_array_header_1_0(header, info)
+            except ValueError:  # a header beyond 64 KiB
+                header = io.BytesIO()
+                np.lib.format.write_array_header_2_0(header, info)
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                f.write(header.getvalue())
+                f.write(value.reshape(-1).view(np.uint8) if value.size else b"")
     return buf.getvalue()
 
 

@@ -312,6 +312,32 @@ def test_interrupt_while_writing_outputs_says_the_chunks_are_done(tmp_path, monk
     assert (out / "figures/run0/Angle.png").is_file()
 
 
+def test_npz_bytes_is_what_numpy_writes_and_reads():
+    """Our .npz writer against numpy's: the same arrays back from np.load (dtype, shape,
+    order, 0-d and empty arrays, byte order, strings), the same size as np.savez's file."""
+    import io
+
+    rng = np.random.default_rng(0)
+    arrays = {"x": rng.normal(size=(3, 4, 2)),
+              "fortran": np.asfortranarray(rng.normal(size=(3, 5))),
+              "strided": np.arange(10.0)[::3], "flag": np.array([True, False]),
+              "scalar": np.float64(3.5), "empty": np.zeros((0, 3)),
+              "big_endian": np.arange(5, dtype=">i4"), "names": np.array(["ab", "c"]),
+              "f32": rng.normal(size=7).astype(np.float32)}
+    data = store.npz_bytes(arrays)
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        assert z.files == list(arrays)
+        for name, value in arrays.items():
+            value = np.asarray(value)
+            assert z[name].dtype == value.dtype and z[name].shape == value.shape, name
+            np.testing.assert_array_equal(z[name], value, err_msg=name)
+    ref = io.BytesIO()
+    np.savez(ref, **arrays)
+    assert len(data) == len(ref.getvalue())
+    with pytest.raises(ValueError, match=r"arrays\['o'\]: expected numbers"):
+        store.npz_bytes({"o": np.array([object()])})
+
+
 def test_store_part_states(tmp_path):
     st = Store.open(tmp_path / "s", kind="k", config_hash="h")
     assert st.created and (tmp_path / "s/manifest.json").is_file()

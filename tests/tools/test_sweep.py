@@ -503,10 +503,32 @@ def test_figures_in_pdf_or_svg_at_a_dpi(tmp_path):
     assert sizes == [(100, 50), (200, 100)]  # PNG width and height in pixels
 
 
+def test_png_bytes_decodes_to_the_image():
+    """Our PNG encoder (unfiltered rows, zlib) against Pillow's decoder: every pixel back,
+    RGB when opaque, RGBA otherwise, the dpi recorded."""
+    import io
+
+    from PIL import Image
+
+    from mtm_jax.tools.report import png_bytes
+
+    rng = np.random.default_rng(0)
+    rgba = rng.integers(0, 256, (37, 53, 4), dtype=np.uint8)
+    opaque = rgba.copy()
+    opaque[..., 3] = 255
+    for image, mode in ((rgba, "RGBA"), (opaque, "RGB")):
+        decoded = Image.open(io.BytesIO(png_bytes(image, dpi=96)))
+        assert decoded.mode == mode and decoded.size == (53, 37)
+        assert decoded.info["dpi"] == pytest.approx((96, 96), abs=0.05)
+        np.testing.assert_array_equal(np.asarray(decoded.convert("RGBA")), image)
+    with pytest.raises(ValueError, match=r"rgba: expected a \(H, W, 4\) uint8 image"):
+        png_bytes(np.zeros((4, 4, 3), np.uint8))
+
+
 def test_the_band_of_every_reproduction_shown_is_drawn():
     """Issue #19, item 6: bounds of the second and third reproductions of a demo are
     drawn too (they were drawn for the first only, so the others seemed to leave them)."""
-    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import PathPatch
 
     from mtm_jax.tools import report
     from mtm_jax.tools.sweep.figures import ShapePanel, _draw_plane
@@ -520,8 +542,8 @@ def test_the_band_of_every_reproduction_shown_is_drawn():
     panel = ShapePanel("s", demo, x, x[:, :, 0], x[:, :, -1], bounds)
     fig, ax = report.pyplot().subplots()
     _draw_plane(ax, panel, demos=[0])
-    (boxes,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
-    corners = np.concatenate([p.vertices for p in boxes.get_paths()])
+    (boxes,) = [c for c in ax.patches if isinstance(c, PathPatch)]
+    corners = boxes.get_path().vertices
     for k in range(3):  # each reproduction's start lies in a drawn box
         start = x[0, k, 0]
         assert np.any(np.all(np.abs(corners - start) <= 0.1 + 1e-12, axis=1)), k

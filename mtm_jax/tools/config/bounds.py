@@ -32,8 +32,16 @@ def _line(a: np.ndarray, b: np.ndarray, t: int, samples=None) -> np.ndarray:
     """The straight line from ``a`` to ``b`` ``(..., D)`` at the fractions of ``samples``:
     ``(..., K, D)``. Written ``(1 - s) a + s b`` so that it is ``a`` and ``b`` bit for bit
     at its ends (``a + 1 * (b - a)`` need not be ``b`` in floating point)."""
-    s = _fractions(t, samples)[:, None]
-    return (1.0 - s) * a[..., None, :] + s * b[..., None, :]
+    s = _fractions(t, samples)
+    a, b = np.broadcast_arrays(np.asarray(a, np.float64), np.asarray(b, np.float64))
+    line = np.empty(a.shape[:-1] + (len(s), a.shape[-1]))
+    # One dimension at a time: numpy's inner loop then runs over the K samples, not over the
+    # D = 2 or 3 dimensions (3-6x faster for a sweep chunk's 700 x 1000 x 2 bounds).
+    for d in range(a.shape[-1]):
+        out = line[..., d]
+        np.multiply.outer(a[..., d], 1.0 - s, out=out)
+        out += np.multiply.outer(b[..., d], s)
+    return line
 
 
 def _check_order(lower, upper, *at) -> None:
@@ -203,7 +211,12 @@ class BandBounds(Model):
             dev = chord_deviation(demos) if deviation is None else deviation
             w = self.relative_width * dev[:, None, :]
         # x - w <= x <= x + w for any w >= 0 in floating point: the ends stay inside.
-        return line - w, line + w
+        upper = np.empty_like(line)
+        w = np.broadcast_to(w, line.shape[:-2] + (1, dim))
+        for d in range(dim):  # (as in _line)
+            np.add(line[..., d], w[..., d], out=upper[..., d])
+            np.subtract(line[..., d], w[..., d], out=line[..., d])
+        return line, upper
 
     def describe(self) -> str:
         if self.relative_width is not None:

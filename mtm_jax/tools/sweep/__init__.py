@@ -9,10 +9,29 @@
 - :mod:`.runner`: :func:`run_sweep`, which puts them together.
 """
 
-from mtm_jax.tools.sweep.bounds import build_bounds, check_feasible, chord_deviation
-from mtm_jax.tools.sweep.distribute import ChunkSolver
-from mtm_jax.tools.sweep.queries import QuerySet, build_queries, load_demos
-from mtm_jax.tools.sweep.runner import SweepResult, run_sweep, sweep_hash
+import importlib
+
+# Exported lazily: a figure worker imports only .figures (not the config models and the
+# solver the rest pulls in: 0.4 s of each worker's start).
+_EXPORTS = {
+    "build_bounds": "bounds", "check_feasible": "bounds", "chord_deviation": "bounds",
+    "ChunkSolver": "distribute",
+    "QuerySet": "queries", "build_queries": "queries", "load_demos": "queries",
+    "SweepResult": "runner", "run_sweep": "runner", "sweep_hash": "runner",
+}
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_EXPORTS))
+
 
 __all__ = [
     "ChunkSolver",

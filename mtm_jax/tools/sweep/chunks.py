@@ -214,7 +214,10 @@ def chunk_metrics(pending, n_real: int, dtype: str) -> tuple[dict[str, np.ndarra
             out["bounds_active"] = np.any((x_ref < lo_b) | (x_ref > hi_b), axis=1)
         inner = slice(1, -1)
         on = (x[:, inner] == lo_b[:, inner]) | (x[:, inner] == hi_b[:, inner])
-        out["samples_on_bound"] = on.sum(axis=1).astype(np.int64)
+        # per dimension: a count over the middle axis of (B, T, D) is 10x slower
+        out["samples_on_bound"] = np.stack(
+            [np.count_nonzero(on[..., d], axis=1) for d in range(on.shape[-1])], axis=-1
+        ).astype(np.int64)
     stored = x.astype(dtype, copy=False)
     out["storage_error"] = (np.zeros(len(x)) if stored.dtype == x.dtype else
                             np.abs(stored.astype(np.float64) - x).max(axis=(1, 2)))

@@ -86,18 +86,31 @@ def _box_polygons(lower: np.ndarray, upper: np.ndarray, view_lo, view_hi) -> np.
                     axis=1)
 
 
+def _box_path(polys: np.ndarray):
+    """Rectangles ``(m, 4, 2)`` as one closed path of ``m`` parts."""
+    from matplotlib.path import Path
+
+    verts = np.concatenate([polys, polys[:, :1]], axis=1).reshape(-1, 2)
+    codes = np.tile([Path.MOVETO, Path.LINETO, Path.LINETO, Path.LINETO, Path.CLOSEPOLY],
+                    len(polys)).astype(Path.code_type)
+    return Path(verts, codes)
+
+
 class _PlaneArtists:
     """One plane panel's artists (few: one collection of curves per colour, one marker set
     per kind; matplotlib's cost grows with the artists, not the points), made once and
     given new data by :meth:`show`, so that a figure can be drawn again for another shape."""
 
     def __init__(self, ax):
-        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.collections import LineCollection
+        from matplotlib.patches import PathPatch
 
         self.ax = ax
-        self.boxes = ax.add_collection(PolyCollection([], facecolors=BOUND_COLOR,
-                                                      edgecolors="none", zorder=0,
-                                                      rasterized=True))
+        # every box in one path (filled by the nonzero rule: their union): one path to
+        # build and draw instead of one per box
+        self.boxes = ax.add_patch(PathPatch(_box_path(np.zeros((0, 4, 2))), zorder=0,
+                                            facecolor=BOUND_COLOR, edgecolor="none",
+                                            rasterized=True))
         self.repro = ax.add_collection(LineCollection([], colors=REPRO_COLOR, linewidths=0.9,
                                                       alpha=0.9, zorder=1))
         self.demo = ax.add_collection(LineCollection([], colors=DEMO_COLOR, linewidths=1.4,
@@ -125,7 +138,7 @@ class _PlaneArtists:
         if repro and p.bounds is not None:  # of every reproduction shown
             lo, hi = (b[demos].reshape(-1, *b.shape[2:]) for b in p.bounds)
             polys = _box_polygons(lo, hi, view_lo, view_hi)
-        self.boxes.set_verts(polys)
+        self.boxes.set_path(_box_path(polys))
         self.repro.set_segments(p.x[demos].reshape(-1, *p.x.shape[2:])[..., :2] if repro
                                 else [])
         s = p.starts[demos].reshape(-1, 2) if repro else np.zeros((0, 2))
@@ -218,11 +231,13 @@ class _ShapeFigure:
                                        y=1 - 0.08 / self.fig.get_size_inches()[1], va="top")
 
     def save(self, panel: ShapePanel, path, heading: str, dpi: int) -> Path:
+        # titles at a fixed height (y given): matplotlib would otherwise measure every tick
+        # label of the figure to place them, 7 % of a figure's time
         self.panels[0].show(panel, show_repro=False)
-        self.panels[0].ax.set_title("all demos", fontsize=9)
+        self.panels[0].ax.set_title("all demos", fontsize=9, y=1.0)
         for i, art in enumerate(self.panels[1:]):
             art.show(panel, demos=[i])
-            art.ax.set_title(f"demo {i}: {panel.x.shape[1]} reproductions", fontsize=9)
+            art.ax.set_title(f"demo {i}: {panel.x.shape[1]} reproductions", fontsize=9, y=1.0)
         self.title.set_text(heading)
         return save_figure(self.fig, path, dpi=dpi, close=False)
 
@@ -291,4 +306,16 @@ def save_overview(panels: list[ShapePanel], path, title: str = "", dpi: int = 11
     return save_figure(fig, Path(path), dpi=dpi)
 
 
-__all__ = ["ShapePanel", "save_overview", "save_shape_figure"]
+def start_worker() -> None:
+    """The start of a figure worker process (:func:`~.outputs.figure_pool`): matplotlib
+    imported before the first figure is asked for."""
+    import atexit
+    import os
+
+    pyplot()
+    # A worker ends when the pool shuts down, every figure it drew written (atomically) and
+    # reported: skip the interpreter's teardown of matplotlib (0.2 s of the sweep's wall).
+    atexit.register(os._exit, 0)
+
+
+__all__ = ["ShapePanel", "save_overview", "save_shape_figure", "start_worker"]

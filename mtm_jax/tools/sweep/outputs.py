@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
 from mtm_jax.tools.sweep.bounds import build_bounds
 from mtm_jax.tools.sweep.chunks import METRICS, RunChunks, trajectory_rel, x_rel
-from mtm_jax.tools.sweep.figures import ShapePanel, save_overview, save_shape_figure
+from mtm_jax.tools.sweep.figures import ShapePanel, save_overview, save_shape_figure, start_worker
 
 
 def run_metrics(chunks: RunChunks) -> dict[str, np.ndarray]:
@@ -86,7 +87,6 @@ class RunOutputs:
         self.title, self.pool = title, pool
         self.figures: list[str] = []
         self.panels: dict[int, ShapePanel] = {}
-        self.pending = []
         self.done: set[int] = set()
 
     def shape_ready(self, i: int, x: np.ndarray) -> None:
@@ -125,14 +125,15 @@ class RunOutputs:
             if self.pool is None:
                 save_shape_figure(panel, store.path(rel), self.title, figs.dpi)
             else:
-                self.pending.append(self.pool.submit(save_shape_figure, panel, store.path(rel),
-                                                     self.title, figs.dpi))
+                self.pool.submit(save_shape_figure, panel, store.path(rel), self.title,
+                                 figs.dpi)
             self.figures.append(rel.as_posix())
 
     def finish(self, progress) -> list[str]:
         """The shapes not written during the solve, the overview, the deletion of the chunks'
-        ``.x.npy`` the trajectory files now hold; waits for the figures. Returns the figure
-        paths (relative to the store), per-shape figures in the shapes' order."""
+        ``.x.npy`` the trajectory files now hold (the pool's figures are waited for by
+        :meth:`wait`). Returns the figure paths (relative to the store), per-shape figures
+        in the shapes' order."""
         chunks, figs, store = self.chunks, self.figs, self.chunks.store
         cache: dict = {}
         for i in range(len(chunks.qs.shapes)):
@@ -152,34 +153,79 @@ class RunOutputs:
             panels = [self.panels[i] for i in sorted(self.panels)]
             if self.pool is None:
                 save_overview(panels, store.path(rel), self.title, figs.dpi)
-            else:
-                self.pending.append(self.pool.submit(save_overview, panels, store.path(rel),
-                                                     self.title, figs.dpi))
+            else:  # next: it waited for every shape, and it is the longest to draw
+                self.pool.submit(save_overview, panels, store.path(rel), self.title, figs.dpi,
+                                 first=True)
             self.figures.append(rel.as_posix())
-        if self.pool is not None:
-            for done in as_completed(self.pending):
-                done.result()
-            progress.update(len(chunks.qs.shapes))
         return self.figures
 
+    def wait(self, progress) -> None:
+        """Wait for the figures of :meth:`finish` (drawn by the pool meanwhile)."""
+        if self.pool is not None:
+            self.pool.wait()
+            progress.update(len(self.chunks.qs.shapes))
 
-def figure_pool(n_figures: int) -> ProcessPoolExecutor | None:
+
+class _Task:
+    def __init__(self, fn, args):
+        self.fn, self.args, self.future = fn, args, None
+
+    def result(self):
+        return self.future.result()
+
+
+class FigureQueue:
+    """Figures drawn by worker processes, handed to them ``workers + 1`` at a time (one
+    waiting, so that no worker idles), so that a figure submitted ``first`` starts next
+    rather than after every figure submitted before it."""
+
+    def __init__(self, pool: ProcessPoolExecutor, workers: int):
+        self.pool, self.limit = pool, workers + 1
+        self.waiting: deque = deque()
+        self.running: set = set()
+
+    def submit(self, fn, *args, first: bool = False) -> "_Task":
+        """``fn(*args)`` in a worker (``first``: before every task not started yet); its
+        result once :meth:`wait` returns."""
+        task = _Task(fn, args)
+        (self.waiting.appendleft if first else self.waiting.append)(task)
+        self._pump()
+        return task
+
+    def _pump(self) -> None:
+        for done in [t for t in self.running if t.future.done()]:
+            self.running.discard(done)
+            done.result()  # a figure that failed raises here
+        while self.waiting and len(self.running) < self.limit:
+            task = self.waiting.popleft()
+            task.future = self.pool.submit(task.fn, *task.args)
+            self.running.add(task)
+
+    def wait(self) -> None:
+        """Until every task submitted is done (raising the first error)."""
+        while self.running:
+            wait([t.future for t in self.running], return_when=FIRST_COMPLETED)
+            self._pump()
+
+    def shutdown(self) -> None:
+        self.waiting.clear()
+        self.pool.shutdown(cancel_futures=True)
+
+
+def figure_pool(n_figures: int) -> FigureQueue | None:
     """Worker processes for ``n_figures`` per-shape figures (matplotlib holds the GIL:
     drawing 30 figures of 8 panels takes ~15 s in one process), or ``None`` where they would
     not pay. Spawned, not forked (the sweep's process runs JAX's threads), and started at
     once: each imports matplotlib while the sweep compiles and solves (~1-2 s per worker).
-    The caller shuts the pool down."""
+    The caller shuts it down."""
     workers = min(os.cpu_count() or 1, n_figures, 8)
     if workers < 2 or n_figures < 12:
         return None
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-    for _ in range(workers):  # one start-up task each: every worker spawns now
-        pool.submit(_import_figures)
-    return pool
-
-
-def _import_figures() -> None:
-    from . import figures  # noqa: F401  (matplotlib with it)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=start_worker)
+    for _ in range(workers):  # a task each: every worker spawns now
+        pool.submit(int)
+    return FigureQueue(pool, workers)
 
 
 def table_columns(run, qs, per_query) -> dict[str, np.ndarray]:
@@ -237,5 +283,5 @@ def aggregate(per_query: dict, n_queries: int, dim: int) -> dict:
     }
 
 
-__all__ = ["aggregate", "figure_pool", "join_tables", "run_metrics", "table_columns",
+__all__ = ["aggregate", "figure_pool", "FigureQueue", "join_tables", "run_metrics", "table_columns",
            "RunOutputs"]

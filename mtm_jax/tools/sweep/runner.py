@@ -262,7 +262,7 @@ def _run(cfg, out, query_sets, digest, started, resume, force, progress, log, de
                 "(nothing is solved again)") from None
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            pool.shutdown()
 
 
 def _title(name: str, run) -> str:
@@ -300,8 +300,11 @@ def _write_outputs(store, cfg, all_chunks, all_outputs, solve_s, reused, digest,
                 log(f"warning: {run.name}: {agg['not_converged']} query-dimensions did not "
                     f"converge: {report.status_text(agg['status_counts'], exclude_success=True)}"
                     " (columns 'status' and 'status_name' of the table)")
+        table_path = report.write_table(store.path("results"), join_tables(columns),
+                                        cfg.output.table)
+        for outputs in all_outputs:  # the figures, drawn meanwhile
+            outputs.wait(bar)
     store.prune("figures", figures)
-    table_path = report.write_table(store.path("results"), join_tables(columns), cfg.output.table)
     table_rel = table_path.relative_to(store.root).as_posix()
     outputs = {rel: sha256_file(store.path(rel)) for rel in [table_rel, *figures]}
     devices = next(iter(solvers.values())).devices if solvers else None
