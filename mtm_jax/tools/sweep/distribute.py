@@ -233,6 +233,12 @@ class Processes:
         ranks = (range(1, self.world) if self.rank == 0 else (0,)) if ranks is None else ranks
         for r in ranks:
             if r != self.rank and (why := self.problem(r)) is not None:
+                rec = self.status(r)
+                if rec is not None and rec.get("state") not in ("done", "failed") and \
+                        rec.get("host") == self.host and not _alive(int(rec.get("pid", -1))):
+                    # Its process is gone: a run started again at once must not take the
+                    # file for a process of its own run that died.
+                    self._file(r).unlink(missing_ok=True)
                 raise PeerError(why)
 
 
