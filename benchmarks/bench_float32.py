@@ -47,6 +47,9 @@ def random_bounded(rng, b, t):
     return demos, starts, goals, lower, upper
 
 
+MAX_KNOTS = 128
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--problems", type=int, default=200)
@@ -58,7 +61,10 @@ def main():
     for t in (1000, 4000):
         data = random_bounded(rng, args.problems, t)
         f32 = [np.asarray(a, np.float32) for a in data]
-        ref = mtm_jax.morph_batch(*(a.astype(np.float64) for a in f32))  # same data, float64
+        # same data, float64; max_knots above the default 32: a few random windows at T = 4000
+        # need up to 38 knots (MAX_STEPS otherwise, on both backends, as documented)
+        ref = mtm_jax.morph_batch(*(a.astype(np.float64) for a in f32),
+                                  solver=mtm_jax.Exact(max_knots=MAX_KNOTS))
         assert np.all(ref.success)
         mag = np.max(np.abs(np.where(np.isfinite(f32[3]), f32[3], 0.0)), axis=1)
         mag = np.maximum(mag, np.max(np.abs(f32[0]), axis=1))
@@ -68,7 +74,7 @@ def main():
         for backend in ("native", "jax"):
             t0 = time.perf_counter()
             res = mtm_jax.morph_batch(*(jnp.asarray(a) for a in f32),
-                                      solver=mtm_jax.Exact(backend=backend))
+                                      solver=mtm_jax.Exact(backend=backend, max_knots=MAX_KNOTS))
             status = np.asarray(res.status)
             x = np.asarray(res.x, np.float64)
             ok = status == Status.SUCCESS
