@@ -32,7 +32,7 @@ zero multiplier), and a sample pinned by ``lower == upper`` follows ``lower``.
 
 from __future__ import annotations
 
-from functools import partial
+from functools import lru_cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -317,15 +317,32 @@ _INVALID_CODES = np.isin(np.arange(max(Status) + 1),
                          [Status.NON_FINITE, Status.INFEASIBLE, Status.OUT_OF_RANGE])
 
 
+_INVALID_LIST = _INVALID_CODES.tolist()
+
+
+def _any_invalid(status: np.ndarray) -> bool:
+    if status.size <= 64:  # one or a few queries: faster in Python than two numpy calls
+        return any(_INVALID_LIST[c] for c in status.ravel().tolist())
+    return bool(_INVALID_CODES[status].any())
+
+
 def _host_rows(a, b, t, d, fill=None):
     """A demo or bound for the kernel's numpy binding: ``(B, T, D)`` or ``(1, T, D)`` where it
     has no query axis (``None``: ``fill`` everywhere)."""
     if a is None:
-        return np.full((1, t, d), fill)
+        return _filled(t, d, fill)
     if a.ndim < 3:
         a = a.reshape((1,) * (3 - a.ndim) + a.shape)
     target = (b if a.shape[0] != 1 else 1, t, d)
     return a if a.shape == target else np.broadcast_to(a, target)
+
+
+@lru_cache(maxsize=32)
+def _filled(t: int, d: int, fill: float) -> np.ndarray:
+    """A read-only ``(1, T, D)`` of ``fill`` (a missing bound), made once per shape."""
+    a = np.full((1, t, d), fill)
+    a.setflags(write=False)
+    return a
 
 
 def _solve_stages(args, solver) -> MorphResult:
@@ -360,7 +377,9 @@ def _solve_stages(args, solver) -> MorphResult:
 # --------------------------------------------------------------------------- shapes
 
 def _is_jax(*arrays) -> bool:
-    return any(isinstance(a, jax.Array) for a in arrays)
+    # numpy and None first: isinstance against jax.Array costs ~1 us an argument
+    return any(a is not None and type(a) is not np.ndarray and isinstance(a, jax.Array)
+               for a in arrays)
 
 
 def _batch_shapes(demos_shape, starts_shape, goals_shape) -> tuple[int, int, int]:
@@ -506,10 +525,9 @@ def _morph_native(demos, starts, goals, lower, upper, solver) -> MorphResult:
     res = MorphResult(*_native.solve(_host_rows(demos, b, t, d), starts, goals,
                                      _host_rows(lower, b, t, d, -np.inf),
                                      _host_rows(upper, b, t, d, np.inf), solver))
-    invalid = _INVALID_CODES[res.status]
-    if invalid.any():
+    if _any_invalid(res.status):
         _check_values(demos, starts, goals, lower, upper, shape)
-        q, j = v.first_index(invalid)
+        q, j = v.first_index(_INVALID_CODES[res.status])
         raise ValueError(f"query {q}, dimension {j}: {Status(int(res.status[q, j])).message}")
     return res
 

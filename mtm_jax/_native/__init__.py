@@ -143,19 +143,22 @@ def solve(demos, starts, goals, lower, upper, solver) -> tuple:
         starts, goals: ``(B, D)`` float64.
         solver: the :class:`mtm_jax.Exact` whose options the kernel uses.
     """
-    reason = _load()
-    if reason is not None:
-        raise RuntimeError(f"mtm_jax: {reason}")
-    from mtm_jax._native import _kernel
+    kernel = _state.get("kernel")
+    if kernel is None:
+        reason = _load()
+        if reason is not None:
+            raise RuntimeError(f"mtm_jax: {reason}")
+        from mtm_jax._native import _kernel as kernel
 
+        _state["kernel"] = kernel
     b, d = starts.shape
     t = demos.shape[-2]
     x = np.empty((b, t, d))
-    cost, kkt, violation = np.empty((b, d)), np.empty((b, d)), np.empty((b, d))
-    status, iterations = np.empty((b, d), np.int32), np.empty((b, d), np.int32)
+    cost, kkt, violation = np.empty((3, b, d))  # (one allocation each: a query's latency)
+    status, iterations = np.empty((2, b, d), np.int32)
     c = np.ascontiguousarray
-    _kernel.solve(c(demos), c(starts), c(goals), c(lower), c(upper), x, cost, status, kkt,
-                  iterations, violation, *_options(solver, _FLOAT64), _threads())
+    kernel.solve(c(demos), c(starts), c(goals), c(lower), c(upper), x, cost, status, kkt,
+                 iterations, violation, *_options(solver, _FLOAT64), _threads())
     return x, cost, status, kkt, iterations, violation
 
 
