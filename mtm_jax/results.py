@@ -93,6 +93,23 @@ _MESSAGES = {
 }
 
 
+_NAMES = np.array([s.name for s in sorted(Status)])
+
+
+def _result_repr(result) -> str:
+    """A result's fields as numpy prints them, with its status codes (numpy, ``(B, D)`` or
+    ``(B,)``) printed as their names; the arrays keep the codes."""
+    parts = []
+    for name, value in zip(result._fields, result):
+        if (name == "status" and isinstance(value, np.ndarray) and value.dtype.kind in "iu"
+                and value.size and 0 <= value.min() and value.max() < len(_NAMES)):
+            shown = np.array2string(_NAMES[value], separator=", ", prefix=f"{name}=")
+            parts.append(f"{name}={shown}")
+        else:
+            parts.append(f"{name}={value!r}")
+    return f"{type(result).__name__}({', '.join(parts)})"
+
+
 def _deprecated_converged() -> None:
     import warnings
 
@@ -135,6 +152,9 @@ class MorphResult(NamedTuple):
     def success(self):
         """``(B, D)`` bool: ``status == Status.SUCCESS`` (certified optimal)."""
         return self.status == Status.SUCCESS
+
+    def __repr__(self) -> str:
+        return _result_repr(self)
 
     @property
     def converged(self):
@@ -190,6 +210,9 @@ class AvoidResult(NamedTuple):
     def success(self):
         """``(B,)`` bool: ``status == Status.SUCCESS``."""
         return self.status == Status.SUCCESS
+
+    def __repr__(self) -> str:
+        return _result_repr(self)
 
     @property
     def converged(self):

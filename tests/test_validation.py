@@ -130,3 +130,18 @@ def test_half_precision_jax_inputs_are_a_clear_error():
         with pytest.raises(TypeError, match=r"float16|bfloat16.*computes in float32 or float64"):
             mtm_jax.morph_batch(demo, jnp.zeros((1, D), dtype), jnp.ones((1, D), dtype), -1.0,
                                 2.0)
+
+
+def test_results_print_status_names_and_keep_the_codes():
+    """Issue #19, item 4: a printed result names its statuses; the arrays hold the codes."""
+    t = np.linspace(0, 1, 20)
+    demo = np.stack([np.sin(3 * t), t], 1)
+    res = mtm_jax.morph_batch(demo, demo[[0, 0]], demo[[-1, -1]], None, 2.0)
+    text = repr(res)
+    assert "status=[['SUCCESS', 'SUCCESS'],\n" in text and text.startswith("MorphResult(x=array(")
+    assert res.status.dtype == np.int32 and np.all(res.status == mtm_jax.Status.SUCCESS)
+    centers = np.array([[[0.6, 0.5]]])  # (B, K, D): one circle across the path
+    avoided = mtm_jax.morph_avoiding(demo, demo[:1], demo[-1:],
+                                     obstacles=mtm_jax.Spheres(centers, np.array([[0.05]])))
+    name = mtm_jax.Status(int(avoided.status[0])).name
+    assert f"status=['{name}']" in repr(avoided) and "status=[['" in repr(avoided)
