@@ -133,11 +133,15 @@ def _finite(obj):
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     """The bytes of an uncompressed ``.npz`` (what ``np.savez`` writes, read by ``np.load``)
     of ``arrays``: each array's ``.npy`` header and its memory written once (``np.savez``
-    copies through a buffered iterator: 3x the time for a sweep's 11 MB trajectory file)."""
-    buf = io.BytesIO()
+    copies through a buffered iterator and a growing buffer: 2.5x the time for a sweep's 11 MB
+    trajectory file)."""
+    arrays = {name: np.asarray(value) for name, value in arrays.items()}
+    # Room for all of it at once: a BytesIO that grows copies everything written so far
+    # (an 11 MB array, then five headers: five copies of it).
+    room = sum(a.nbytes for a in arrays.values()) + 512 * len(arrays) + 1024
+    buf = io.BytesIO(bytes(room))
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
         for name, value in arrays.items():
-            value = np.asarray(value)
             if not value.flags.c_contiguous:
                 value = np.ascontiguousarray(value)  # only here: it makes 0-d arrays 1-d
             if value.dtype.hasobject:
@@ -152,6 +156,7 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
             with z.open(f"{name}.npy", "w", force_zip64=True) as f:
                 f.write(header.getvalue())
                 f.write(value.reshape(-1).view(np.uint8) if value.size else b"")
+    buf.truncate(buf.tell())
     return buf.getvalue()
 
 
