@@ -549,3 +549,26 @@ def test_the_band_of_every_reproduction_shown_is_drawn():
         assert np.any(np.all(np.abs(corners - start) <= 0.1 + 1e-12, axis=1)), k
     assert corners[:, 0].max() >= 11.0 - 1e-9
     report.pyplot().close(fig)
+
+
+def test_figure_queue_starts_the_overview_next_and_raises_a_failed_figure():
+    """The pool of figure workers (a sweep of 12 or more figures): at most workers + 1 tasks
+    handed over at a time, a task submitted first goes before those waiting, a task's error
+    comes out of wait(), and every task runs."""
+    from mtm_jax.tools.sweep.outputs import figure_pool
+
+    queue = figure_pool(31)
+    if queue is None:
+        pytest.skip("one CPU: the sweep draws its figures in its own process")
+    try:
+        for i in range(8):
+            queue.submit(pow, 2, i)
+        assert len(queue.running) == queue.limit and len(queue.waiting) == 8 - queue.limit
+        queue.submit(int, "not a number", first=True)
+        assert queue.waiting[0] == (int, ("not a number",))
+        with pytest.raises(ValueError, match="not a number"):
+            queue.wait()
+        queue.wait()  # the rest
+        assert not queue.running and not queue.waiting
+    finally:
+        queue.shutdown()

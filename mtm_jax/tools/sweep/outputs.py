@@ -28,7 +28,8 @@ from mtm_jax.tools.config.sweep import thaw
 from mtm_jax.tools.store import load_npz, npz_bytes
 from mtm_jax.tools.sweep.bounds import build_bounds
 from mtm_jax.tools.sweep.chunks import METRICS, RunChunks, trajectory_rel, x_rel
-from mtm_jax.tools.sweep.figures import ShapePanel, save_overview, save_shape_figure, start_worker
+from mtm_jax.tools.sweep.figures import (ShapePanel, save_overview, save_shape_figure,
+                                         start_worker)
 
 
 def run_metrics(chunks: RunChunks) -> dict[str, np.ndarray]:
@@ -166,14 +167,6 @@ class RunOutputs:
             progress.update(len(self.chunks.qs.shapes))
 
 
-class _Task:
-    def __init__(self, fn, args):
-        self.fn, self.args, self.future = fn, args, None
-
-    def result(self):
-        return self.future.result()
-
-
 class FigureQueue:
     """Figures drawn by worker processes, handed to them ``workers + 1`` at a time (one
     waiting, so that no worker idles), so that a figure submitted ``first`` starts next
@@ -184,27 +177,23 @@ class FigureQueue:
         self.waiting: deque = deque()
         self.running: set = set()
 
-    def submit(self, fn, *args, first: bool = False) -> "_Task":
-        """``fn(*args)`` in a worker (``first``: before every task not started yet); its
-        result once :meth:`wait` returns."""
-        task = _Task(fn, args)
-        (self.waiting.appendleft if first else self.waiting.append)(task)
+    def submit(self, fn, *args, first: bool = False) -> None:
+        """``fn(*args)`` in a worker (``first``: before every task not started yet)."""
+        (self.waiting.appendleft if first else self.waiting.append)((fn, args))
         self._pump()
-        return task
 
     def _pump(self) -> None:
-        for done in [t for t in self.running if t.future.done()]:
+        for done in [f for f in self.running if f.done()]:
             self.running.discard(done)
             done.result()  # a figure that failed raises here
         while self.waiting and len(self.running) < self.limit:
-            task = self.waiting.popleft()
-            task.future = self.pool.submit(task.fn, *task.args)
-            self.running.add(task)
+            fn, args = self.waiting.popleft()
+            self.running.add(self.pool.submit(fn, *args))
 
     def wait(self) -> None:
-        """Until every task submitted is done (raising the first error)."""
+        """Until every figure submitted is drawn (raising the first error)."""
         while self.running:
-            wait([t.future for t in self.running], return_when=FIRST_COMPLETED)
+            wait(self.running, return_when=FIRST_COMPLETED)
             self._pump()
 
     def shutdown(self) -> None:
@@ -283,5 +272,5 @@ def aggregate(per_query: dict, n_queries: int, dim: int) -> dict:
     }
 
 
-__all__ = ["aggregate", "figure_pool", "FigureQueue", "join_tables", "run_metrics", "table_columns",
-           "RunOutputs"]
+__all__ = ["aggregate", "figure_pool", "FigureQueue", "join_tables", "run_metrics",
+           "table_columns", "RunOutputs"]
