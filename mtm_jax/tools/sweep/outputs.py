@@ -183,17 +183,20 @@ class FigureQueue:
         self._pump()
 
     def _pump(self) -> None:
-        for done in [f for f in self.running if f.done()]:
-            self.running.discard(done)
-            done.result()  # a figure that failed raises here
+        done = [f for f in self.running if f.done()]
+        self.running.difference_update(done)
         while self.waiting and len(self.running) < self.limit:
             fn, args = self.waiting.popleft()
             self.running.add(self.pool.submit(fn, *args))
+        for f in done:
+            f.result()  # a figure that failed raises here (the others go on)
 
     def wait(self) -> None:
-        """Until every figure submitted is drawn (raising the first error)."""
-        while self.running:
-            wait(self.running, return_when=FIRST_COMPLETED)
+        """Until every figure submitted is drawn (raising the first error; a next call
+        waits for the rest)."""
+        while self.running or self.waiting:
+            if self.running:
+                wait(self.running, return_when=FIRST_COMPLETED)
             self._pump()
 
     def shutdown(self) -> None:
