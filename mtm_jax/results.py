@@ -110,12 +110,14 @@ def _result_repr(result) -> str:
     return f"{type(result).__name__}({', '.join(parts)})"
 
 
-def _deprecated_converged() -> None:
+def _converged(result):
+    """Deprecated name of :attr:`success` (kept for existing code; warns)."""
     import warnings
 
     warnings.warn("MorphResult.converged / AvoidResult.converged are now .success (the one name "
                   "for status == Status.SUCCESS in every result of the package)",
-                  DeprecationWarning, stacklevel=3)
+                  DeprecationWarning, stacklevel=2)
+    return result.success
 
 
 class MorphResult(NamedTuple):
@@ -153,14 +155,8 @@ class MorphResult(NamedTuple):
         """``(B, D)`` bool: ``status == Status.SUCCESS`` (certified optimal)."""
         return self.status == Status.SUCCESS
 
-    def __repr__(self) -> str:
-        return _result_repr(self)
-
-    @property
-    def converged(self):
-        """Deprecated name of :attr:`success` (kept for existing code; warns)."""
-        _deprecated_converged()
-        return self.success
+    __repr__ = _result_repr
+    converged = property(_converged)
 
 
 class AvoidResult(NamedTuple):
@@ -211,14 +207,8 @@ class AvoidResult(NamedTuple):
         """``(B,)`` bool: ``status == Status.SUCCESS``."""
         return self.status == Status.SUCCESS
 
-    def __repr__(self) -> str:
-        return _result_repr(self)
-
-    @property
-    def converged(self):
-        """Deprecated name of :attr:`success` (kept for existing code; warns)."""
-        _deprecated_converged()
-        return self.success
+    __repr__ = _result_repr
+    converged = property(_converged)
 
     def reason(self, query: int) -> str:
         """The :class:`Status` message of one query."""
