@@ -19,8 +19,7 @@ and ``mtm_jax.avoid`` are the functions; reach the modules themselves with
 ``importlib.import_module("mtm_jax.morphing")``.
 """
 
-import importlib
-import sys
+from mtm_jax._lazy import lazy_exports
 
 __version__ = "0.2.0"
 
@@ -45,16 +44,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(_EXPORTS[name]), name)
-        object.__setattr__(sys.modules[__name__], name, value)
-        return value
-    raise AttributeError(f"module 'mtm_jax' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

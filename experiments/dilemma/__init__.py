@@ -34,17 +34,12 @@ import time
 from pathlib import Path
 
 from experiments.dilemma.config import DilemmaConfig
+from mtm_jax._lazy import lazy_exports
 
-_LAZY = {"Setting": "compute", "ShapeQueries": "compute", "compute_shape": "compute",
-         "settings": "compute", "summarize": "findings"}
-
-
-def __getattr__(name):  # the computation is imported on first use (not to check a config)
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(f"experiments.dilemma.{_LAZY[name]}"), name)
-    raise AttributeError(f"module 'experiments.dilemma' has no attribute {name!r}")
+# the computation is imported on first use (not to check a config)
+__getattr__, __dir__ = lazy_exports(__name__, {
+    "Setting": ".compute", "ShapeQueries": ".compute", "compute_shape": ".compute",
+    "settings": ".compute", "summarize": ".findings"})
 
 
 def load_config(path) -> DilemmaConfig:

@@ -20,16 +20,14 @@ import time
 from pathlib import Path
 
 from experiments.template.config import TemplateConfig
+from mtm_jax._lazy import lazy_exports
 
 METHODS = ("fitted", "mean", "single", "best single")
 
 
-def __getattr__(name):  # the computation is imported on first use (not to check a config)
-    if name in ("fit_templates", "lasa_folds", "leave_one_out"):
-        from experiments.template import compute
-
-        return getattr(compute, name)
-    raise AttributeError(f"module 'experiments.template' has no attribute {name!r}")
+# the computation is imported on first use (not to check a config)
+__getattr__, __dir__ = lazy_exports(
+    __name__, dict.fromkeys(("fit_templates", "lasa_folds", "leave_one_out"), ".compute"))
 
 
 def load_config(path) -> TemplateConfig:

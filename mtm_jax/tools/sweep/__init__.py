@@ -9,29 +9,16 @@
 - :mod:`.runner`: :func:`run_sweep`, which puts them together.
 """
 
-import importlib
+from mtm_jax._lazy import lazy_exports
 
 # Exported lazily: a figure worker imports only .figures (not the config models and the
 # solver the rest pulls in: 0.4 s of each worker's start).
-_EXPORTS = {
-    "build_bounds": "bounds", "check_feasible": "bounds", "chord_deviation": "bounds",
-    "ChunkSolver": "distribute",
-    "QuerySet": "queries", "build_queries": "queries", "load_demos": "queries",
-    "SweepResult": "runner", "run_sweep": "runner", "sweep_hash": "runner",
-}
-
-
-def __getattr__(name):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(list(globals()) + list(_EXPORTS))
-
+__getattr__, __dir__ = lazy_exports(__name__, {
+    "build_bounds": ".bounds", "check_feasible": ".bounds", "chord_deviation": ".bounds",
+    "ChunkSolver": ".distribute",
+    "QuerySet": ".queries", "build_queries": ".queries", "load_demos": ".queries",
+    "SweepResult": ".runner", "run_sweep": ".runner", "sweep_hash": ".runner",
+})
 
 __all__ = [
     "ChunkSolver",
