@@ -56,24 +56,25 @@ inline void SetPin(Workspace& ws, int64_t t, bool lo_side, bool hi_side) {
 }
 
 // Step 1: ws.pos = the knots; ws.inner_pins = pins at a bound that are not knots. Returns
-// whether some pinned sample is not a knot. Pins are sparse: runs of eight free samples are
-// skipped at a time.
+// whether some pinned sample is not a knot. Pins are sparse: the scan reads eight samples' pin
+// bytes as one word and visits only the bytes set.
 inline bool FindKnots(Workspace& ws, int64_t n) {
   const uint8_t* pinned = ws.pinned;
+  const int64_t last = n - 1;  // the end knot (the start knot is sample 0)
   ws.pos.clear();
   ws.inner_pins.clear();
   bool inner = false;
   ws.pos.push_back(0);
-  for (int64_t t = 1; t < n - 1;) {
-    if ((t & 7) == 0 && t + 8 <= n - 1) {
-      uint64_t word;
-      std::memcpy(&word, pinned + t, 8);
-      if (word == 0) {
-        t += 8;
-        continue;
-      }
-    }
-    if (pinned[t]) {
+  for (int64_t base = 0; base < last; base += 8) {
+    uint64_t word;  // byte k: sample base + k (the bytes in memory order, little-endian)
+    std::memcpy(&word, pinned + base, 8);
+    if (word == 0) continue;
+    if (base == 0) word &= ~uint64_t{0xFF};
+    if (base + 8 > last) word &= (uint64_t{1} << (8 * (last - base))) - 1;  // (bytes from last)
+    while (word != 0) {
+      const int k = __builtin_ctzll(word) >> 3;
+      word &= ~(uint64_t{0xFF} << (8 * k));
+      const int64_t t = base + k;
       if (!pinned[t - 1] || !pinned[t + 1]) {
         ws.pos.push_back(static_cast<int32_t>(t));
       } else {
@@ -81,7 +82,6 @@ inline bool FindKnots(Workspace& ws, int64_t n) {
         if (ws.at_lo[t] || ws.at_hi[t]) ws.inner_pins.push_back(static_cast<int32_t>(t));
       }
     }
-    ++t;
   }
   ws.pos.push_back(static_cast<int32_t>(n - 1));
   const size_t kk = ws.pos.size();
@@ -195,7 +195,8 @@ inline double EvaluateGaps(Workspace& ws, int64_t n) {
   double* viol = ws.viol;
   double size = 0.0;
   bool finite = true;
-  const V one = P::Splat(1.0), zero = P::Splat(0.0), minus_inf = P::Splat(-kInf);
+  const V one = P::Splat(1.0), zero = P::Splat(0.0), minus_inf = P::Splat(-kInf),
+          step = P::Splat(static_cast<double>(W));
   for (int64_t k = 0; k + 1 < kk; ++k) {
     const int64_t p0 = pos[k], p1 = pos[k + 1];
     ws.gap_worst[k] = -kInf;
@@ -217,16 +218,28 @@ inline double EvaluateGaps(Workspace& ws, int64_t n) {
     const V vkv = P::Splat(vk), slv = P::Splat(slope), hav = P::Splat(0.5 * w0),
             dwv = P::Splat((w1 - w0) / ns / 6.0), last = P::Splat(static_cast<double>(p1 - p0));
     V localv = zero, worstv = minus_inf, probe = zero;
-    for (int64_t t = p0 + 1; t < p1; t += W) {
-      const V rr = P::Iota(static_cast<double>(t - p0));
-      const V d = vkv + rr * (slv + (rr - one) * (hav + (rr + one) * dwv));
-      const V vi = P::Max(P::Load(lo + t) - d, d - P::Load(hi + t));
-      P::Store(delta + t, d);
-      P::Store(viol + t, vi);
+    V rr = P::Iota(1.0);  // t - p0
+    auto cubic = [&](int64_t t, V* d, V* vi) {
+      *d = vkv + rr * (slv + (rr - one) * (hav + (rr + one) * dwv));
+      *vi = P::Max(P::Load(lo + t) - *d, *d - P::Load(hi + t));
+      P::Store(delta + t, *d);
+      P::Store(viol + t, *vi);
+    };
+    int64_t t = p0 + 1;
+    for (; t + W <= p1; t += W, rr += step) {  // whole vectors of the gap's free samples
+      V d, vi;
+      cubic(t, &d, &vi);
+      localv = P::Max(localv, P::Abs(d));
+      worstv = P::Max(worstv, vi);
+      probe += d - d;  // NaN once a value is not finite
+    }
+    if (t < p1) {  // the last, partial vector
+      V d, vi;
+      cubic(t, &d, &vi);
       const M in = rr < last;
       localv = P::Max(localv, P::Select(in, P::Abs(d), zero));
       worstv = P::Max(worstv, P::Select(in, vi, minus_inf));
-      probe += P::Select(in, d - d, zero);  // NaN once a value is not finite
+      probe += P::Select(in, d - d, zero);
     }
     finite &= P::HSum(probe) == 0.0;
     ws.gap_worst[k] = P::HMax(worstv);
@@ -325,35 +338,67 @@ inline void PinViolated(Workspace& ws, int64_t t) {
   SetPin(ws, t, !upper, upper);
 }
 
+// The first sample t' in [t, end) whose violation is beyond tol (want) or within it (!want);
+// end if none. Whole vectors: viol is read up to W - 1 samples past end (inside the workspace).
+template <int W>
+inline int64_t NextWhere(const double* viol, int64_t t, int64_t end, double tol, bool want) {
+  using P = simd::Pack<W>;
+  const unsigned flip = want ? 0u : (1u << W) - 1;
+  const auto tol_v = P::Splat(tol);
+  for (; t < end; t += W) {
+    const unsigned bits = P::Bits(P::Load(viol + t) > tol_v) ^ flip;
+    if (bits != 0) return std::min(end, t + __builtin_ctz(bits));
+  }
+  return end;
+}
+
 // The samples to pin in one interval of violation [r0, r1) of gap [p0, p1): where key is
 // largest (on the first step, the violation per unit of the beam's compliance (t - p0)(p1 - t),
-// which is where a single contact must be; else the violation), the first sample of each
-// stretch at that largest value (ties are rare: then a second scan).
+// which is where a single contact must be; else the violation), the first sample at that
+// largest value; the first sample of each stretch at it where it is reached more than once
+// (rare: a second scan). Each lane keeps its own largest key, its first sample and whether the
+// key came again; the lanes combined give what one scan in order gives.
+template <int W>
 inline void PeaksOfInterval(Workspace& ws, int64_t p0, int64_t p1, int64_t r0, int64_t r1,
                             bool first_step) {
+  using P = simd::Pack<W>;
+  using V = typename P::V;
+  using M = typename P::M;
   const double* viol = ws.viol;
-  auto key = [&](int64_t t) {
-    return first_step ? viol[t] / static_cast<double>(std::max<int64_t>((t - p0) * (p1 - t), 1))
-                      : viol[t];
+  const V p0_v = P::Splat(static_cast<double>(p0)), p1_v = P::Splat(static_cast<double>(p1)),
+          r1_v = P::Splat(static_cast<double>(r1)), minus_inf = P::Splat(-kInf);
+  auto key = [&](int64_t t) {  // the keys of samples t .. t + W - 1, -inf from r1 on
+    const V tv = P::Iota(static_cast<double>(t));
+    V k = P::Load(viol + t);
+    if (first_step) k = k / ((tv - p0_v) * (p1_v - tv));  // (exact: whole numbers below 2^53)
+    return P::Select(tv < r1_v, k, minus_inf);
   };
-  double best = -kInf;
-  int64_t at = r0;
-  bool tie = false;
-  for (int64_t t = r0; t < r1; ++t) {
-    const double k = key(t);
-    tie = k == best || (tie && !(k > best));
-    if (k > best) {
-      best = k;
-      at = t;
-    }
+  V best_v = minus_inf, at_v = P::Splat(0.0);
+  M again = P::False();
+  for (int64_t t = r0; t < r1; t += W) {
+    const V k = key(t);
+    const M gt = k > best_v;
+    again = (again & ~gt) | (k == best_v);
+    best_v = P::Select(gt, k, best_v);
+    at_v = P::Select(gt, P::Iota(static_cast<double>(t)), at_v);
   }
-  if (!tie) {
+  const double best = P::HMax(best_v);
+  double at = static_cast<double>(r1);
+  int reached = 0;
+  bool tie = false;
+  for (int i = 0; i < W; ++i) {
+    if (!(best_v[i] == best)) continue;
+    ++reached;
+    tie |= again[i] != 0;
+    at = std::min(at, at_v[i]);
+  }
+  if (!tie && reached == 1) {
     ws.adds.push_back(static_cast<int32_t>(at));
     return;
   }
   bool prev_peak = false;
   for (int64_t t = r0; t < r1; ++t) {
-    const bool peak = key(t) >= best;
+    const bool peak = key(t)[0] >= best;
     if (peak && !prev_peak) ws.adds.push_back(static_cast<int32_t>(t));
     prev_peak = peak;
   }
@@ -361,26 +406,18 @@ inline void PeaksOfInterval(Workspace& ws, int64_t p0, int64_t p1, int64_t r0, i
 
 // Release every wrong pin; pin the peak of every interval of violation (PeaksOfInterval), not in
 // a gap next to a pin released now (Exact._changes).
+template <int W>
 inline void ChangePinsAtOnce(Workspace& ws, double tol, bool first_step) {
   const int64_t kk = static_cast<int64_t>(ws.pos.size());
   const int32_t* pos = ws.pos.data();
-  const double* viol = ws.viol;
   ws.adds.clear();
   for (int64_t k = 0; k + 1 < kk; ++k) {
     if (!(ws.gap_worst[k] > tol) || ws.gone[k] || ws.gone[k + 1]) continue;
     const int64_t p0 = pos[k], p1 = pos[k + 1];
-    for (int64_t t = p0 + 1; t < p1;) {
-      if (!(viol[t] > tol)) {  // (most samples of a gap are within their bounds)
-        while (t + 4 <= p1 && !(viol[t] > tol) && !(viol[t + 1] > tol) &&
-               !(viol[t + 2] > tol) && !(viol[t + 3] > tol))
-          t += 4;
-        while (t < p1 && !(viol[t] > tol)) ++t;
-        continue;
-      }
-      int64_t end = t + 1;
-      while (end < p1 && viol[end] > tol) ++end;
-      PeaksOfInterval(ws, p0, p1, t, end, first_step);
-      t = end;
+    for (int64_t t = NextWhere<W>(ws.viol, p0 + 1, p1, tol, true); t < p1;) {
+      const int64_t end = NextWhere<W>(ws.viol, t + 1, p1, tol, false);
+      PeaksOfInterval<W>(ws, p0, p1, t, end, first_step);
+      t = NextWhere<W>(ws.viol, end, p1, tol, true);
     }
   }
   for (int64_t k = 0; k < kk; ++k)
@@ -453,7 +490,7 @@ inline int64_t ActiveSet(Workspace& ws, int64_t n, const Options& opt, bool clos
     if (careful)
       ChangePinsCarefully(ws, face.violation_tol);
     else
-      ChangePinsAtOnce(ws, face.violation_tol, first_step);
+      ChangePinsAtOnce<W>(ws, face.violation_tol, first_step);
   }
 }
 

@@ -63,7 +63,9 @@ inline Prepared Prepare(Workspace& ws, int64_t n, double start, double goal, con
   V probe_v = zero, mag_v = P::Splat(std::max(std::fabs(start), std::fabs(goal))),
     dmin_v = inf, dmax_v = -inf, bound_v = zero, worst_v = -inf;
   M bad_m = P::False(), fixed_m = P::False();
-  for (int64_t t = 0; t < np; t += W) {
+  // One vector of samples t .. t + W - 1; edge: it may hold an end or padding (lanes past n - 1),
+  // whose lo and hi are 0 (the inner vectors skip those selects).
+  auto step = [&](int64_t t, bool edge) {
     const V d = P::Load(demo + t), l = P::Load(lower + t), u = P::Load(upper + t);
     probe_v += d - d;  // NaN once a value is not finite
     bad_m |= ~(l <= u) | (l == inf) | (u == -inf);  // a NaN bound, or no room (sorted below)
@@ -72,22 +74,30 @@ inline Prepared Prepare(Workspace& ws, int64_t n, double start, double goal, con
                                                    P::Select(au < inf, au, zero))));
     dmin_v = P::Min(dmin_v, d);
     dmax_v = P::Max(dmax_v, d);
-    const V tv = P::Iota(static_cast<double>(t));
-    const M inside = (tv >= one) & (tv <= last_inner);
-    const V b = P::Select(tv == zero, start_v,
-                          P::Select(tv == last, goal_v, d + off0_v + P::Load(ramp + t) * ramp_v));
-    const V lt = P::Select(inside, l - b, zero), ht = P::Select(inside, u - b, zero);
+    V b = d + off0_v + P::Load(ramp + t) * ramp_v, lt = l - b, ht = u - b;
+    M inside;
+    if (edge) {
+      const V tv = P::Iota(static_cast<double>(t));
+      inside = (tv >= one) & (tv <= last_inner);
+      b = P::Select(tv == zero, start_v, P::Select(tv == last, goal_v, b));
+      lt = P::Select(inside, l - b, zero);
+      ht = P::Select(inside, u - b, zero);
+    }
     const V viol = P::Max(lt, -ht);  // the closed form's (delta = 0); 0 at the ends
     worst_v = P::Max(worst_v, viol);
     const V alt = P::Abs(lt), aht = P::Abs(ht);
     bound_v = P::Max(bound_v, P::Max(P::Select(alt < inf, alt, zero),
                                      P::Select(aht < inf, aht, zero)));
-    fixed_m |= inside & (lt == ht);
+    fixed_m |= edge ? inside & (lt == ht) : lt == ht;
     P::Store(ws.base + t, b);
     P::Store(ws.lo + t, lt);
     P::Store(ws.hi + t, ht);
     P::Store(ws.viol + t, viol);
-  }
+  };
+  step(0, true);
+  int64_t t = W;
+  for (; t + W <= n - 1; t += W) step(t, false);  // every lane an interior sample
+  for (; t < np; t += W) step(t, true);
   Prepared p;
   p.status = kSuccess;
   const double probe = (start - start) + (goal - goal) + P::HSum(probe_v);
@@ -162,8 +172,9 @@ inline Answer Finish(Workspace& ws, int64_t n, double scale) {
   const V zero = P::Splat(0.0), ulp_v = P::Splat(kRounding * kEps),
           last_t = P::Splat(static_cast<double>(n - 1)), face_tol = P::Splat(ws.violation_tol);
   V viol_v = zero, xprobe_v = zero;
-  for (int64_t t = 0; t < np; t += W) {
-    const M in = P::Iota(static_cast<double>(t)) <= last_t;  // (delta's padding is not set)
+  // edge: the vector may hold padding (lanes past n - 1; delta's padding is not set), kept out
+  // of the sums (the vectors before it skip those selects).
+  auto answer_x = [&](int64_t t, bool edge) {
     const V l = P::Load(lower + t), u = P::Load(upper + t), lt = P::Load(lo + t),
             ht = P::Load(hi + t), dl = P::Load(delta + t), b = P::Load(base + t);
     const M inner = lt != ht;
@@ -179,27 +190,44 @@ inline Answer Finish(Workspace& ws, int64_t n, double scale) {
     xv = P::Select((xv > u) & (xv - u <= tol), u, xv);
     P::Store(x + t, xv);
     P::Store(dd + t, xv - b);
-    xprobe_v += P::Select(in, xv - xv, zero);
-    viol_v = P::Max(viol_v, P::Select(in, P::Max(l - xv, xv - u), zero));
-  }
+    V probe = xv - xv, viol = P::Max(l - xv, xv - u);
+    if (edge) {
+      const M in = P::Iota(static_cast<double>(t)) <= last_t;
+      probe = P::Select(in, probe, zero);
+      viol = P::Select(in, viol, zero);
+    }
+    xprobe_v += probe;
+    viol_v = P::Max(viol_v, viol);
+  };
+  int64_t t = 0;
+  for (; t + W <= n; t += W) answer_x(t, false);
+  for (; t < np; t += W) answer_x(t, true);
   // J and w = D2 dd (w[j + 2] = (D2 dd)_j, 0 beyond j = n - 3), over whole vectors of j. J is
   // summed in kLanes partial sums whatever W (two vectors of two lanes make one of four), so
   // that every width gives the same bits.
   const V two = P::Splat(2.0), last_j = P::Splat(static_cast<double>(n - 3));
   V cost_v[kLanes / W];
   for (V& c : cost_v) c = zero;
-  for (int64_t j0 = 0; j0 < np; j0 += kLanes) {
+  auto cost_w = [&](int64_t j0, bool edge) {  // edge: some j beyond n - 3
     for (int h = 0; h < kLanes / W; ++h) {
       const int64_t j = j0 + h * W;
-      const M in = P::Iota(static_cast<double>(j)) <= last_j;
-      const V r = (P::Load(demo + j) - P::Load(x + j)) -
-                  two * (P::Load(demo + j + 1) - P::Load(x + j + 1)) +
-                  (P::Load(demo + j + 2) - P::Load(x + j + 2));
-      cost_v[h] += P::Select(in, r * r, zero);
-      P::Store(w + j + 2, P::Select(in, P::Load(dd + j) - two * P::Load(dd + j + 1) +
-                                            P::Load(dd + j + 2), zero));
+      V r = (P::Load(demo + j) - P::Load(x + j)) -
+            two * (P::Load(demo + j + 1) - P::Load(x + j + 1)) +
+            (P::Load(demo + j + 2) - P::Load(x + j + 2));
+      r = r * r;
+      V wj = P::Load(dd + j) - two * P::Load(dd + j + 1) + P::Load(dd + j + 2);
+      if (edge) {
+        const M in = P::Iota(static_cast<double>(j)) <= last_j;
+        r = P::Select(in, r, zero);
+        wj = P::Select(in, wj, zero);
+      }
+      cost_v[h] += r;
+      P::Store(w + j + 2, wj);
     }
-  }
+  };
+  int64_t j0 = 0;
+  for (; j0 + kLanes <= n - 2; j0 += kLanes) cost_w(j0, false);
+  for (; j0 < np; j0 += kLanes) cost_w(j0, true);
   double cost = 0.0;
   for (const V& c : cost_v)
     for (int i = 0; i < W; ++i) cost += c[i];
@@ -208,13 +236,15 @@ inline Answer Finish(Workspace& ws, int64_t n, double scale) {
   // 1 / 16 (D2^T D2's eigenvalues are below 16, the square of the stencil 1, -2, 1's norm).
   const V sixteenth = P::Splat(1.0 / 16.0);
   V kkt_v = zero;
-  for (int64_t t = 0; t < np; t += W) {
+  auto kkt = [&](int64_t t, bool edge) {
     const V g = P::Load(w + t) - two * P::Load(w + t + 1) + P::Load(w + t + 2);
     const V e = P::Load(dd + t);
-    const V step = e - P::Min(P::Max(e - g * sixteenth, P::Load(lo + t)), P::Load(hi + t));
-    kkt_v = P::Max(kkt_v, P::Select(P::Iota(static_cast<double>(t)) <= last_t, P::Abs(step),
-                                    zero));
-  }
+    V step = P::Abs(e - P::Min(P::Max(e - g * sixteenth, P::Load(lo + t)), P::Load(hi + t)));
+    if (edge) step = P::Select(P::Iota(static_cast<double>(t)) <= last_t, step, zero);
+    kkt_v = P::Max(kkt_v, step);
+  };
+  for (t = 0; t + W <= n; t += W) kkt(t, false);
+  for (; t < np; t += W) kkt(t, true);
   Answer ans;
   ans.cost = cost;
   ans.kkt = P::HMax(kkt_v) / scale;

@@ -67,6 +67,11 @@ struct Pack {
     for (int i = 0; i < W; ++i) r |= m[i];
     return r != 0;
   }
+  static unsigned Bits(M m) {  // lane i's mask as bit i
+    unsigned bits = 0;
+    for (int i = 0; i < W; ++i) bits |= static_cast<unsigned>(m[i] & 1) << i;
+    return bits;
+  }
   static double HMax(V a) {
     double r = a[0];
     for (int i = 1; i < W; ++i) r = a[i] > r ? a[i] : r;
@@ -89,6 +94,19 @@ struct Pack {
     return r;
   }
 };
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// One instruction each (the generic loop takes about ten); the AVX one is inlined only into
+// code built for AVX (solve.cc's SolveWide).
+template <>
+inline unsigned Pack<2>::Bits(M m) {
+  return static_cast<unsigned>(__builtin_ia32_movmskpd(reinterpret_cast<V>(m)));
+}
+template <>
+__attribute__((target("avx"))) inline unsigned Pack<4>::Bits(M m) {
+  return static_cast<unsigned>(__builtin_ia32_movmskpd256(reinterpret_cast<V>(m)));
+}
+#endif
 
 }  // namespace simd
 }  // namespace mtm
