@@ -177,17 +177,21 @@ inline Answer Finish(Workspace& ws, int64_t n, double scale) {
   auto answer_x = [&](int64_t t, bool edge) {
     const V l = P::Load(lower + t), u = P::Load(upper + t), lt = P::Load(lo + t),
             ht = P::Load(hi + t), dl = P::Load(delta + t), b = P::Load(base + t);
-    const M inner = lt != ht;
+    V xv = b + dl;
     // On a bound, or fixed (lower == upper: a via point, or an end fixed by its bounds): the
     // bound's value, bit for bit. A free sample beyond its bound by no more than the face's
     // violation tolerance (plus the rounding of base + delta) is put on the bound: a
-    // certified answer is feasible exactly.
-    const M at_l = (inner & (dl == lt)) | (l == u);
-    const M at_u = inner & ~at_l & (dl == ht);
-    V xv = P::Select(at_l, l, P::Select(at_u, u, b + dl));
-    const V tol = ulp_v * P::Abs(xv) + face_tol;
-    xv = P::Select((xv < l) & (l - xv <= tol), l, xv);
-    xv = P::Select((xv > u) & (xv - u <= tol), u, xv);
+    // certified answer is feasible exactly. (Most vectors have no such sample: they keep
+    // base + delta, as the selects would.)
+    if (edge || P::Any((dl == lt) | (dl == ht) | (l == u) | (xv < l) | (xv > u))) {
+      const M inner = lt != ht;
+      const M at_l = (inner & (dl == lt)) | (l == u);
+      const M at_u = inner & ~at_l & (dl == ht);
+      xv = P::Select(at_l, l, P::Select(at_u, u, xv));
+      const V tol = ulp_v * P::Abs(xv) + face_tol;
+      xv = P::Select((xv < l) & (l - xv <= tol), l, xv);
+      xv = P::Select((xv > u) & (xv - u <= tol), u, xv);
+    }
     P::Store(x + t, xv);
     P::Store(dd + t, xv - b);
     V probe = xv - xv, viol = P::Max(l - xv, xv - u);
